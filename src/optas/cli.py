@@ -1,0 +1,87 @@
+"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT.urdf``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import List, Optional
+
+
+def _info(path: str) -> int:
+    from .models import RobotModel
+
+    robot = RobotModel(urdf_filename=path)
+    tree = robot._tree
+    print(f"robot {robot.get_name()!r} from {path}")
+    print(f"degrees of freedom: {robot.ndof}")
+    print(f"root link: {robot.get_root_link()}")
+    print("joints:")
+    for j in tree.joints.values():
+        extra = ""
+        if j.is_moving:
+            extra = f" [{j.lower:.4g}, {j.upper:.4g}] vel {j.velocity:.4g}"
+        if j.mimic is not None:
+            extra += f" mimics {j.mimic.joint} (×{j.mimic.multiplier:g} {j.mimic.offset:+g})"
+        print(f"  {j.name:<32} {j.type:<10} {j.parent} -> {j.child}{extra}")
+    print("link tree:")
+
+    def walk(link: str, depth: int) -> None:
+        print("  " + "  " * depth + link)
+        for jn in tree.children.get(link, []):
+            walk(tree.joints[jn].child, depth + 1)
+
+    walk(tree.root, 0)
+    return 0
+
+
+def _kinematics_demo() -> int:
+    import os
+    import time
+
+    import numpy as np
+    import pybullet_data
+
+    from .models import RobotModel
+
+    urdf = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
+    t0 = time.perf_counter()
+    robot = RobotModel(urdf_filename=urdf)
+    ee = robot.link_names[-1]
+    pos = robot.get_global_link_position_function(ee)
+    jac = robot.get_global_link_geometric_jacobian_function(ee)
+    q = np.deg2rad([0, 30, 0, -90, 0, -30, 0])
+    print(f"KUKA iiwa: {robot.ndof} DoF, built in {1e3 * (time.perf_counter() - t0):.1f} ms")
+    print(f"end-effector {ee!r} at q = {np.round(q, 3).tolist()}: {np.round(pos(q).full().flatten(), 4).tolist()} m")
+    print(f"geometric Jacobian:\n{np.round(jac(q).full(), 3)}")
+    return 0
+
+
+DEMOS = {"kinematics": ("forward kinematics and Jacobian of the KUKA iiwa", _kinematics_demo)}
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of the ``optas`` console script."""
+    parser = argparse.ArgumentParser(prog="optas", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run an example")
+    demo.add_argument("name", nargs="?", default="kinematics")
+    demo.add_argument("--list", action="store_true", help="list the demos")
+    info = sub.add_parser("info", help="describe a robot (URDF file)")
+    info.add_argument("urdf")
+    args, rest = parser.parse_known_args(argv)
+    if args.command == "info":
+        return _info(args.urdf)
+    if args.list:
+        for name, (text, _) in DEMOS.items():
+            print(f"{name:<20} {text}")
+        return 0
+    if args.name not in DEMOS:
+        from .exceptions import closest_names
+
+        print(f"unknown demo {args.name!r}; closest: {closest_names(args.name, DEMOS)}", file=sys.stderr)
+        return 2
+    return DEMOS[args.name][1]()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""Specific errors raised by optas, so callers can catch exactly what went wrong."""
+
+from __future__ import annotations
+
+import difflib
+from typing import Iterable
+
+
+class OptasError(Exception):
+    """Base class of every optas error."""
+
+
+class URDFError(OptasError, ValueError):
+    """A robot description could not be read or is inconsistent."""
+
+
+class JointTypeNotSupported(URDFError, NotImplementedError):
+    """A URDF joint type optas cannot model (e.g. ``planar``)."""
+
+
+class UnknownNameError(OptasError, KeyError):
+    """A link, joint, model, variable or parameter name that does not exist."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class ShapeError(OptasError, ValueError):
+    """An array whose shape does not match what was expected."""
+
+
+class ProblemTypeError(OptasError, TypeError):
+    """A solver was given a problem type it cannot solve."""
+
+
+class SolverNotAvailableError(OptasError, ImportError):
+    """A solver plugin or package that is not installed here."""
+
+
+def closest_names(name: str, candidates: Iterable[str], n: int = 3) -> str:
+    """Human-readable hint listing the candidates closest to ``name``."""
+    candidates = list(candidates)
+    close = difflib.get_close_matches(str(name), candidates, n=n, cutoff=0.0)
+    return ", ".join(repr(c) for c in close) if close else "(none)"
+
+
+def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownNameError:
+    """Build an :class:`UnknownNameError` that names the closest valid names."""
+    candidates = list(candidates)
+    return UnknownNameError(
+        f"unknown {kind} {name!r}; closest valid names: {closest_names(name, candidates)}"
+        f" ({len(candidates)} {kind}s in all)"
+    )
