@@ -4,7 +4,10 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.optas-installed
 
-.PHONY: setup demo test bench clean
+.PHONY: setup system-deps demo test bench clean
+
+system-deps:
+	bash scripts/system-deps.sh
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +20,7 @@ setup: $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/optas demo
 
-test: $(STAMP)
+test: $(STAMP) system-deps
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
 
 bench: $(STAMP)
