@@ -1,0 +1,292 @@
+"""The solver base class: seeds and parameters by label, results by label.
+
+A backend subclasses :class:`Solver` and implements :meth:`Solver.setup`
+(returns ``self``), :meth:`Solver._solve` (returns the optimal stacked ``x`` as
+a NumPy vector), :meth:`Solver.stats`, :meth:`Solver.did_solve` and
+:meth:`Solver.number_of_iterations`. Everything else — label lookup, shape
+checks, the result dict, interpolation, constraint reports — lives here and
+works through index slices precomputed once at construction.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Tuple, Union
+
+import casadi as cs
+import numpy as np
+
+from ..exceptions import ProblemTypeError, ShapeError, unknown_name
+from ..models import RobotModel
+from ..optimization import Optimization, Violation
+from ..sx_container import SXContainer
+
+
+@dataclass(frozen=True)
+class _Slot:
+    """Where one labelled m×n array sits in a stacked vector."""
+
+    start: int
+    shape: Tuple[int, int]
+    rows: Optional[np.ndarray] = None  # for a robot state name: the optimised rows of a full ndof array
+    full_rows: int = 0
+
+    @property
+    def size(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+
+def _slots(container: SXContainer) -> Dict[str, _Slot]:
+    out, i = {}, 0
+    for label, value in container.items():
+        out[label] = _Slot(i, value.shape)
+        i += value.numel()
+    return out
+
+
+def _to_array(value, key: str) -> np.ndarray:
+    if isinstance(value, cs.DM):
+        return value.full()
+    if isinstance(value, (cs.SX, cs.MX)):
+        raise TypeError(f"{key!r}: expected numbers, got a symbolic {type(value).__name__}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{key!r}: expected an array of numbers, got {type(value).__name__}") from None
+
+
+class Solver(abc.ABC):
+    """Base class of every solver interface.
+
+    Args:
+        optimization: the problem from :meth:`OptimizationBuilder.build`.
+        error_on_fail: raise ``RuntimeError`` (with the solver's status) when a solve fails.
+    """
+
+    #: problem classes this backend accepts (``None``: all of them)
+    accepted_problem_types: Optional[tuple] = None
+
+    def __init__(self, optimization: Optimization, error_on_fail: bool = False):
+        self.opt = optimization
+        self.error_on_fail = bool(error_on_fail)
+        self._check_problem_type()
+        nx, np_ = optimization.nx, optimization.np
+        self._x0 = np.zeros(nx)
+        self._p = np.zeros(np_)
+        self._x_slots = _slots(optimization.decision_variables)
+        self._p_slots = _slots(optimization.parameters)
+        self._add_state_aliases()
+        self._output_plan = self._make_output_plan()
+        self._x_opt: Optional[np.ndarray] = None
+        self._is_setup = False
+
+    # -------------------------------------------------------------- problem type
+
+    def _check_problem_type(self) -> None:
+        accepted = self.accepted_problem_types
+        if accepted is None or isinstance(self.opt, accepted):
+            return
+        raise ProblemTypeError(
+            f"{type(self).__name__} cannot solve a {type(self.opt).__name__} problem; it takes "
+            f"{', '.join(c.__name__ for c in accepted)}. For this problem use {_who_can_solve(self.opt)}"
+        )
+
+    # ------------------------------------------------------------------ labels
+
+    def _add_state_aliases(self) -> None:
+        """Accept a model state name (``"kuka/q"``) as its ``/x`` label, full ``ndof`` rows too."""
+        self._x_alias: Dict[str, _Slot] = {}
+        self._p_alias: Dict[str, str] = {}
+        for model in self.opt.models:
+            for d in model.time_derivs:
+                label = model.state_optimized_name(d)
+                slot = self._x_slots.get(label)
+                if slot is None:
+                    continue
+                if isinstance(model, RobotModel) and model.num_param_joints:
+                    self._x_alias[model.state_name(d)] = _Slot(slot.start, slot.shape,
+                                                               np.array(model.optimized_joint_indexes), model.ndof)
+                else:
+                    self._x_alias[model.state_name(d)] = slot
+            if isinstance(model, RobotModel) and model.state_parameter_name(0) in self._p_slots:
+                # Label used by older releases of the published package.
+                self._p_alias[f"{model.get_name()}/P"] = model.state_parameter_name(0)
+
+    def _write(self, target: np.ndarray, slot: _Slot, key: str, value) -> None:
+        a = _to_array(value, key)
+        m, n = slot.shape
+        if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
+            a = a[slot.rows, :]
+        elif slot.rows is not None and a.ndim == 1 and a.size == slot.full_rows and n == 1:
+            a = a[slot.rows]
+        if a.shape == (m, n) or a.ndim == 2 and a.shape == (m, n):
+            flat = a.ravel(order="F")
+        elif a.size == m * n and (a.ndim <= 1 or m == 1 or n == 1):
+            flat = a.ravel()
+        else:
+            full = f" (or {slot.full_rows}×{n} with every joint)" if slot.rows is not None else ""
+            raise ShapeError(f"{key!r}: expected shape {m}×{n}{full}, got {a.shape}")
+        if not np.all(np.isfinite(flat)):
+            bad = int(np.flatnonzero(~np.isfinite(flat))[0])
+            raise ValueError(f"{key!r}: entry {bad} is {flat[bad]}; seeds and parameters must be finite")
+        target[slot.start: slot.start + slot.size] = flat
+
+    def reset_initial_seed(self, x0: Dict[str, object]) -> None:
+        """Set the initial guess by decision-variable label (model state names accepted); missing labels are zero."""
+        self._x0[:] = 0.0
+        for key, value in (x0 or {}).items():
+            slot = self._x_slots.get(key) or self._x_alias.get(key)
+            if slot is None:
+                if key in self._p_slots:
+                    raise KeyError(f"{key!r} is a parameter; set it with reset_parameters")
+                raise unknown_name("decision variable", key, list(self._x_slots) + list(self._x_alias))
+            self._write(self._x0, slot, key, value)
+
+    def reset_parameters(self, p: Dict[str, object]) -> None:
+        """Set the parameters by label; missing labels are zero."""
+        self._p[:] = 0.0
+        for key, value in (p or {}).items():
+            label = self._p_alias.get(key, key)
+            slot = self._p_slots.get(label)
+            if slot is None:
+                if key in self._x_slots or key in self._x_alias:
+                    raise KeyError(f"{key!r} is a decision variable; set its guess with reset_initial_seed")
+                raise unknown_name("parameter", key, self._p_slots)
+            self._write(self._p, slot, key, value)
+
+    # ------------------------------------------------------------------ results
+
+    def _make_output_plan(self) -> List[Tuple[str, np.ndarray]]:
+        """``(label, index array into concat(x, p))`` for every entry of the result dict."""
+        nx = self.opt.nx
+        plan = []
+        for label, slot in self._x_slots.items():
+            idx = slot.start + np.arange(slot.size).reshape(slot.shape, order="F")
+            plan.append((label, idx))
+        for model in self.opt.models:
+            for d in model.time_derivs:
+                xs = self._x_slots[model.state_optimized_name(d)]
+                X = xs.start + np.arange(xs.size).reshape(xs.shape, order="F")
+                if isinstance(model, RobotModel):
+                    ps = self._p_slots[model.state_parameter_name(d)]
+                    P = nx + ps.start + np.arange(ps.size).reshape(ps.shape, order="F")
+                    full = np.zeros((model.ndof, xs.shape[1]), dtype=int)
+                    full[model.optimized_joint_indexes, :] = X
+                    if model.num_param_joints:
+                        full[model.parameter_joint_indexes, :] = P
+                    plan.append((model.state_name(d), full))
+                else:
+                    plan.append((model.state_name(d), X))
+        return plan
+
+    def solve(self) -> Dict[str, cs.DM]:
+        """Solve from the current seed and parameters; return every variable and model state by label."""
+        if not self._is_setup:
+            raise RuntimeError(f"{type(self).__name__}.solve() called before setup()")
+        x = np.asarray(self._solve(), dtype=float).flatten()
+        self._x_opt = x
+        if self.error_on_fail and not self.did_solve():
+            raise RuntimeError(f"{type(self).__name__} failed: {self._status_text()}")
+        z = np.concatenate([x, self._p])
+        return {label: cs.DM(z[idx]) for label, idx in self._output_plan}
+
+    def _status_text(self) -> str:
+        s = self.stats() or {}
+        return str(s.get("return_status", s.get("status", s.get("message", "unknown status"))))
+
+    # ------------------------------------------------------------ the backend
+
+    @abc.abstractmethod
+    def setup(self, *args, **kwargs) -> "Solver":
+        """Create the backend solver once; return ``self``."""
+
+    @abc.abstractmethod
+    def _solve(self) -> np.ndarray:
+        """Solve with ``self._x0`` and ``self._p``; return the optimal stacked ``x``."""
+
+    @abc.abstractmethod
+    def stats(self) -> dict:
+        """Backend statistics of the last solve (its status among them)."""
+
+    @abc.abstractmethod
+    def did_solve(self) -> bool:
+        """True when the last solve succeeded."""
+
+    @abc.abstractmethod
+    def number_of_iterations(self) -> int:
+        """Iterations of the last solve."""
+
+    # ------------------------------------------------------------ evaluation
+
+    def _vectors(self, x, p) -> Tuple[np.ndarray, np.ndarray]:
+        def vec(value, slots: Dict[str, _Slot], size: int, aliases: Dict[str, _Slot]) -> np.ndarray:
+            if isinstance(value, dict):
+                out = np.zeros(size)
+                for key, v in value.items():
+                    slot = slots.get(key)
+                    if slot is not None:
+                        self._write(out, slot, key, v)
+                return out
+            a = _to_array(value, "vector").flatten()
+            if a.size != size:
+                raise ShapeError(f"expected a stacked vector of {size} entries, got {a.size}")
+            return a
+
+        return (vec(x, self._x_slots, self.opt.nx, self._x_alias),
+                vec(p if p is not None else self._p, self._p_slots, self.opt.np, {}))
+
+    def evaluate_cost(self, x, p=None) -> float:
+        """Cost at ``x`` (stacked vector or result dict) and ``p`` (vector or dict; current parameters by default)."""
+        xv, pv = self._vectors(x, p)
+        return float(self.opt.f(xv, pv))
+
+    def evaluate_cost_terms(self, x, p=None) -> Dict[str, float]:
+        """Each cost term by name at ``x`` and ``p``."""
+        xv, pv = self._vectors(x, p)
+        values = self.opt.cost_terms_function()(xv, pv)
+        values = values if isinstance(values, (list, tuple)) else [values]
+        return {label: float(v) for label, v in zip(self.opt.cost_terms, values)}
+
+    def violated_constraints(self, x, p=None, tol: float = 1e-6) -> List[List[Violation]]:
+        """Constraint rows violated by more than ``tol`` at ``x`` and ``p``.
+
+        Returns four lists: linear equalities, nonlinear equalities, linear
+        inequalities, nonlinear inequalities. Equalities are measured by ``|g − b|``.
+        """
+        xv, pv = self._vectors(x, p)
+        g, lb, ub = (np.asarray(v.full()).flatten() for v in self.opt.violations_function()(xv, pv))
+        groups: List[List[Violation]] = [[], [], [], []]
+        i = 0
+        for c in self.opt.constraints:
+            for row in range(c.size):
+                value, lo, up = g[i], lb[i], ub[i]
+                amount = abs(value - lo) if c.is_equality else max(lo - value, value - up, 0.0)
+                if amount > tol:
+                    group = (0 if c.is_linear else 1) if c.is_equality else (2 if c.is_linear else 3)
+                    groups[group].append(Violation(c.label, row, value, lo, up, amount, c.is_equality))
+                i += 1
+        return groups
+
+    @staticmethod
+    def interpolate(traj, T: float, **interp_args) -> Callable:
+        """Interpolate the columns of ``traj`` (m×N) over ``[0, T]`` seconds; extra arguments go to ``scipy.interpolate.interp1d``."""
+        from scipy.interpolate import interp1d
+
+        a = _to_array(traj, "traj")
+        if a.ndim == 1:
+            a = a[None, :]
+        t = np.linspace(0.0, float(T), a.shape[1])
+        return interp1d(t, a, axis=1, **interp_args)
+
+
+def _who_can_solve(opt: Optimization) -> str:
+    from ..optimization import (MixedIntegerNonlinearCostNonlinearConstrained, QuadraticCostLinearConstraints,
+                                QuadraticCostUnconstrained)
+
+    if isinstance(opt, MixedIntegerNonlinearCostNonlinearConstrained):
+        return "CasADiSolver with 'bonmin' (or a mixed-integer plugin such as knitro/gurobi/cplex where installed)"
+    if type(opt) in (QuadraticCostUnconstrained, QuadraticCostLinearConstraints):
+        return ("OSQPSolver, CVXOPTSolver, CasADiSolver with a QP plugin (qpoases, osqp, qrqp, proxqp, highs, daqp, "
+                "piqp) or any NLP plugin, ScipyMinimizeSolver")
+    return "CasADiSolver with an NLP plugin (ipopt, sqpmethod, blocksqp, fatrop, ...) or ScipyMinimizeSolver"

@@ -1,0 +1,152 @@
+"""CasADi backends: any ``nlpsol`` plugin (ipopt, sqpmethod, bonmin, ...) or ``conic`` QP plugin."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import casadi as cs
+import numpy as np
+
+from ..exceptions import ProblemTypeError, SolverNotAvailableError
+from ..optimization import (MixedIntegerNonlinearCostNonlinearConstrained, QuadraticCostLinearConstraints,
+                            QuadraticCostUnconstrained)
+from .base import Solver
+
+NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
+               "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
+QP_PLUGINS = ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "gurobi", "cplex", "hpipm",
+              "superscs", "ipqp", "clp", "cbc", "ooqp", "clarabel")
+MIXED_INTEGER_NLP = ("bonmin", "knitro")
+MIXED_INTEGER_QP = ("gurobi", "cplex", "cbc", "highs")
+
+_INSTALL_HINTS = {
+    "knitro": "install Artelys Knitro and put its library on LD_LIBRARY_PATH (KNITRODIR)",
+    "snopt": "install SNOPT and its CasADi adaptor library",
+    "worhp": "install WORHP and put libworhp on LD_LIBRARY_PATH",
+    "gurobi": "install Gurobi and set GUROBI_VERSION (e.g. 110) with libgurobi on LD_LIBRARY_PATH",
+    "cplex": "install CPLEX and set CPLEX_VERSION with libcplex on LD_LIBRARY_PATH",
+}
+
+
+def _available(kind: str, name: str) -> bool:
+    try:
+        return bool(cs.has_nlpsol(name) if kind == "nlp" else cs.has_conic(name))
+    except Exception:
+        return False
+
+
+def available_plugins() -> dict:
+    """Installed CasADi plugins: ``{"nlp": [...], "qp": [...]}``."""
+    return {"nlp": [p for p in NLP_PLUGINS if _available("nlp", p)],
+            "qp": [p for p in QP_PLUGINS if _available("qp", p)]}
+
+
+class CasADiSolver(Solver):
+    """Solve with a CasADi plugin, created once in :meth:`setup` and reused by every :meth:`solve`."""
+
+    def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
+              warm_start_duals: bool = False) -> "CasADiSolver":
+        """Create the backend.
+
+        Args:
+            solver_name: an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a QP
+                plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
+            solver_options: options passed to the plugin (copied, never mutated).
+            warm_start_duals: start each solve from the previous solve's multipliers.
+        """
+        options = dict(solver_options or {})
+        self.solver_name = solver_name
+        self._warm_start_duals = bool(warm_start_duals)
+        self._lam_x = None
+        self._lam_g = None
+        self._stats: dict = {}
+        self.num_backend_builds = getattr(self, "num_backend_builds", 0)
+        is_mi = isinstance(self.opt, MixedIntegerNonlinearCostNonlinearConstrained)
+        if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
+            self._setup_qp(solver_name, options, is_mi)
+        elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
+            self._setup_nlp(solver_name, options, is_mi)
+        else:
+            plugins = available_plugins()
+            raise SolverNotAvailableError(
+                f"unknown CasADi solver {solver_name!r}; installed NLP plugins: {', '.join(plugins['nlp'])}; "
+                f"QP plugins: {', '.join(plugins['qp'])}"
+            )
+        self.num_backend_builds += 1
+        self._bounds = self.opt.bounds_function()
+        self._is_setup = True
+        return self
+
+    def _require(self, kind: str, name: str) -> None:
+        if not _available(kind, name):
+            hint = _INSTALL_HINTS.get(name, "it is not part of this CasADi build")
+            raise SolverNotAvailableError(f"CasADi plugin {name!r} is not installed here: {hint}")
+
+    def _setup_nlp(self, name: str, options: dict, is_mi: bool) -> None:
+        self._require("nlp", name)
+        if is_mi:
+            if name not in MIXED_INTEGER_NLP:
+                raise ProblemTypeError(
+                    f"{name!r} cannot handle the integer variables of this "
+                    f"{type(self.opt).__name__} problem; use one of {', '.join(MIXED_INTEGER_NLP)}"
+                )
+            options.setdefault("discrete", self.opt.discrete())
+        nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
+        self._kind = "nlp"
+        self._solver = cs.nlpsol("optas_nlp", name, nlp, options)
+
+    def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
+        self._require("qp", name)
+        quadratic = type(self.opt) in (QuadraticCostUnconstrained, QuadraticCostLinearConstraints)
+        if is_mi:
+            quadratic = self.opt.is_cost_quadratic() and self.opt.is_constraints_linear()
+            if not quadratic or name not in MIXED_INTEGER_QP:
+                raise ProblemTypeError(
+                    f"QP plugin {name!r} cannot solve this {type(self.opt).__name__} problem; use 'bonmin'"
+                    + (f" or a mixed-integer QP plugin ({', '.join(MIXED_INTEGER_QP)})" if quadratic else "")
+                )
+            options.setdefault("discrete", self.opt.discrete())
+        elif not quadratic:
+            raise ProblemTypeError(
+                f"QP plugin {name!r} needs a quadratic cost and linear constraints; this is a "
+                f"{type(self.opt).__name__} problem. Use an NLP plugin such as 'ipopt' or 'sqpmethod'"
+            )
+        self._qp_data = self.opt.qp_function(bounds_as_rows=False)
+        sp = self._qp_data.sparsity_out
+        self._kind = "qp"
+        self._solver = cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, options)
+
+    def _solve(self) -> np.ndarray:
+        lbx, ubx, lbg, ubg = self._bounds(self._p)
+        args = {"x0": self._x0, "lbx": lbx, "ubx": ubx}
+        if self._kind == "nlp":
+            args.update(p=self._p, lbg=lbg, ubg=ubg)
+        else:
+            H, h, A, lba, uba = self._qp_data(self._p)
+            args.update(h=H, g=h, a=A, lba=lba, uba=uba)
+        if self._warm_start_duals and self._lam_x is not None:
+            args.update(lam_x0=self._lam_x, lam_g0=self._lam_g if self._kind == "nlp" else self._lam_a)
+        try:
+            out = self._solver(**args)
+            self._stats = dict(self._solver.stats())
+        except RuntimeError as e:
+            self._stats = {"success": False, "return_status": f"backend error: {e}"}
+            return self._x0.copy()
+        self._lam_x = out["lam_x"]
+        if self._kind == "nlp":
+            self._lam_g = out["lam_g"]
+        else:
+            self._lam_a = out["lam_a"]
+        return out["x"].full().flatten()
+
+    def stats(self) -> dict:
+        """CasADi's statistics of the last solve (``success``, ``return_status``, ``iter_count``, timings)."""
+        return self._stats
+
+    def did_solve(self) -> bool:
+        """True when the plugin reported success on the last solve."""
+        return bool(self._stats.get("success", False))
+
+    def number_of_iterations(self) -> int:
+        """Iterations of the last solve (``-1`` when the plugin does not report them)."""
+        return int(self._stats.get("iter_count", -1))
