@@ -49,10 +49,41 @@ ArrayType = Union[CasADiArrayType, np.ndarray, list, tuple, float, int]
 _ARRAY_LIKE = (list, tuple, np.ndarray, float, int, np.number, cs.DM, cs.SX, cs.MX)
 
 
+_CASADI_TYPES = (cs.DM, cs.SX, cs.MX)
+
+
+def _sequence_to_casadi(value: Union[list, tuple]) -> Any:
+    """Convert a (possibly nested) list/tuple to a CasADi array.
+
+    A flat sequence of scalars (numbers, or 1×1 DM/SX/MX) becomes a column;
+    a sequence of sequences (or of 1-D NumPy arrays) is a matrix given row by
+    row, as in NumPy; a sequence of CasADi vectors is stacked vertically.
+    """
+    try:
+        return cs.horzcat(value)  # fast path: flat numeric sequence
+    except (NotImplementedError, RuntimeError, TypeError):
+        pass
+    row_like = all(
+        isinstance(e, (list, tuple)) or (isinstance(e, np.ndarray) and e.ndim == 1) for e in value
+    )
+    parts = [_to_casadi(e) for e in value]
+    if any(not isinstance(p, _CASADI_TYPES) for p in parts):
+        raise TypeError(f"cannot convert {value!r} to a CasADi array")
+    if row_like:
+        return cs.vertcat(*(cs.vec(p).T for p in parts))
+    return cs.vertcat(*parts)
+
+
 def _to_casadi(value: Any) -> Any:
-    """Convert an array-like value to a CasADi column array; pass others through."""
+    """Convert an array-like value to a CasADi array (lists → columns); pass others through."""
     if isinstance(value, (str, bool)) or value is None:
         return value
+    if isinstance(value, _CASADI_TYPES):
+        return value
+    if isinstance(value, np.ndarray) and value.dtype == object:
+        return _sequence_to_casadi(value.tolist()) if value.ndim else _to_casadi(value.item())
+    if isinstance(value, (list, tuple)):
+        return _sequence_to_casadi(value)
     if isinstance(value, _ARRAY_LIKE):
         return cs.horzcat(value)
     return value
@@ -62,8 +93,10 @@ def arrayify_args(fun: Callable) -> Callable:
     """Decorator: convert every array-like argument to a CasADi array.
 
     Positional arguments, keyword arguments and array-like defaults are passed
-    through ``casadi.horzcat``, so a list becomes a column ``DM``. Strings and
-    ``None`` are left alone.
+    through ``casadi.horzcat``, so a list becomes a column ``DM``. Nested
+    lists/tuples are matrices given row by row (as in NumPy), and a list
+    holding symbols (``[0, 0, theta]``) becomes an ``SX``/``MX`` column.
+    Strings, booleans and ``None`` are left alone.
     """
     signature = inspect.signature(fun)
 
@@ -222,6 +255,9 @@ class Quaternion:
         return self._q[0], self._q[1], self._q[2], self._q[3]
 
     def __mul__(self, other: "Quaternion") -> "Quaternion":
+        """``self * other``: the rotation ``R(other) @ R(self)`` (Hamilton ``other ⊗ self``)."""
+        if not isinstance(other, Quaternion):
+            return NotImplemented
         # Hamilton product other ⊗ self: rotation R(other) @ R(self).
         x0, y0, z0, w0 = other.split()
         x1, y1, z1, w1 = self.split()
@@ -247,17 +283,36 @@ class Quaternion:
         return self._q
 
     def getrpy(self) -> CasADiArrayType:
-        """Roll, pitch, yaw (radians, URDF convention ``Rz(y) Ry(p) Rx(r)``), 3×1."""
+        """Roll, pitch, yaw (radians, URDF convention ``Rz(y) Ry(p) Rx(r)``), 3×1.
+
+        Pitch lies in ``[-π/2, π/2]``, roll and yaw in ``(-π, π]``. The angles
+        come from the half-sum ``(r + y)/2`` and half-difference ``(r - y)/2``
+        (each an ``atan2`` of quaternion components) and from the pitch as
+        ``2 atan2(a, b) - π/2``, so the result is exact up to rounding even
+        at or near gimbal lock (pitch ``±π/2``, where the sign of the pitch is
+        kept and only ``r - y`` resp. ``r + y`` is determined), and does not
+        depend on the norm or the sign of the quaternion.
+        """
         x, y, z, w = self.split()
-        roll = cs.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        sinp = 2 * (w * y - z * x)
-        # asin of the clipped value keeps the sign of the pitch at saturation.
-        pitch = cs.asin(cs.fmin(cs.fmax(sinp, -1.0), 1.0))
-        yaw = cs.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        # With half angles (r, p, y)/2 one has, for a unit quaternion,
+        #   w + y = (cos p/2 + sin p/2) cos((r - y)/2),  x - z = (…) sin((r - y)/2),
+        #   w - y = (cos p/2 - sin p/2) cos((r + y)/2),  x + z = (…) sin((r + y)/2).
+        a = cs.sqrt((w + y) ** 2 + (x - z) ** 2)  # √2 sin(p/2 + π/4) ≥ 0
+        b = cs.sqrt((w - y) ** 2 + (x + z) ** 2)  # √2 cos(p/2 + π/4) ≥ 0
+        half_diff = cs.atan2(x - z, w + y)
+        half_sum = cs.atan2(x + z, w - y)
+        pitch = 2 * cs.atan2(a, b) - 0.5 * np.pi
+        roll = half_sum + half_diff
+        yaw = half_sum - half_diff
+        roll = cs.atan2(cs.sin(roll), cs.cos(roll))
+        yaw = cs.atan2(cs.sin(yaw), cs.cos(yaw))
         return cs.vertcat(roll, pitch, yaw)
 
     def getrotm(self) -> CasADiArrayType:
-        """Rotation matrix (3×3) of this (unit) quaternion."""
+        """Rotation matrix (3×3) of this quaternion, which must have unit norm.
+
+        The matrix maps vectors from the rotated frame into the reference frame.
+        """
         x, y, z, w = self.split()
         return cs.vertcat(
             cs.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
