@@ -3,6 +3,8 @@
 # Run as root on a Debian machine; a no-op when everything is already there.
 set -euo pipefail
 PKGS=(
+  # optas.visualize: off-screen VTK rendering (EGL, Mesa software driver) and the browser-view test
+  libegl1 libegl-mesa0 libgl1-mesa-dri chromium
 )
 missing=()
 for p in "${PKGS[@]}"; do
