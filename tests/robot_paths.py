@@ -72,6 +72,7 @@ UR5 = lambda: example_robot("ur_description/urdf/ur5_robot.urdf")  # noqa: E731
 PANDA = lambda: example_robot("panda_description/urdf/panda.urdf")  # noqa: E731, finger joint 2 mimics joint 1
 BAXTER = lambda: example_robot("baxter_description/urdf/baxter.urdf")  # noqa: E731, tree: two arms, head, grippers
 TIAGO = lambda: example_robot("tiago_description/robots/tiago.urdf")  # noqa: E731, tree with continuous wheels
+PR2 = lambda: example_robot("pr2_description/urdf/pr2.urdf")  # noqa: E731, tree, mimic grippers, ROS-1 transmissions
 
 
 class PinocchioReference:

@@ -34,6 +34,8 @@ ROBOTS = {
     "ur5": robot_paths.UR5,
     "panda_mimic": robot_paths.PANDA,
     "baxter_tree": robot_paths.BAXTER,
+    "tiago_tree_continuous": robot_paths.TIAGO,
+    "pr2_tree_mimic": robot_paths.PR2,
     "kuka_lwr": robot_paths.kuka_lwr,
 }
 

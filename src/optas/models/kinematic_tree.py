@@ -208,11 +208,24 @@ def build_tree(urdf, source: str = "<urdf>") -> KinematicTree:
     if len(roots) != 1:
         raise URDFError(f"{source}: expected one root link, found {len(roots)}: {roots}")
     for j in joints.values():
-        if j.mimic is not None:
-            if j.mimic.joint not in joints:
+        if j.mimic is None or not j.is_moving:
+            continue  # a <mimic> on a fixed joint has no effect
+        # Resolve chains (a mimics b mimics c) so that every mimic refers to a degree of freedom.
+        seen = [j.name]
+        while True:
+            target = joints.get(j.mimic.joint)
+            if target is None:
                 raise unknown_name("mimicked joint", j.mimic.joint, joints.keys())
-            if joints[j.mimic.joint].mimic is not None:
-                raise URDFError(f"{source}: joint {j.name!r} mimics {j.mimic.joint!r}, which is itself a mimic joint")
+            if not target.is_moving:
+                raise URDFError(f"{source}: joint {j.name!r} mimics {target.name!r}, which is a "
+                                f"{target.type} joint, not a moving one")
+            if target.mimic is None:
+                break
+            if target.name in seen:
+                raise URDFError(f"{source}: mimic joints form a cycle: {' -> '.join(seen + [target.name])}")
+            seen.append(target.name)
+            j.mimic = Mimic(target.mimic.joint, j.mimic.multiplier * target.mimic.multiplier,
+                            j.mimic.multiplier * target.mimic.offset + j.mimic.offset)
     inertials = {l.name: _inertial_of(l) for l in urdf.links}
     tree = KinematicTree(roots[0], joints, parent_joint, children, {k: v for k, v in inertials.items() if v})
     if len(tree.traversal_links()) != len(links):

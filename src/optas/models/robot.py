@@ -16,7 +16,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ShapeError, URDFError, unknown_name
+from ..exceptions import ShapeError, UnknownNameError, URDFError, closest_names, unknown_name
 from ..spatialmath import ArrayType, CasADiArrayType
 from .kinematic_tree import KinematicTree, build_tree, origin_matrix
 from .kinematics import TreeKinematics, quat_conj, quat_mul
@@ -69,7 +69,10 @@ class RobotModel(Model):
                         f"param_joints entry {j!r} is a {self._tree.joints[j].type} joint"
                         f"{' (mimic)' if self._tree.joints[j].mimic else ''}, not an actuated joint"
                     )
-                raise unknown_name("param_joints entry", j, self.actuated_joint_names)
+                raise UnknownNameError(
+                    f"param_joints entry {j!r} is not a joint of robot {self._urdf.name!r}; closest actuated "
+                    f"joints: {closest_names(j, self.actuated_joint_names)}"
+                )
         super().__init__(name or self._urdf.name, self.ndof, time_derivs, "q", self._make_dlim(), T)
 
     # ------------------------------------------------------------------ structure

@@ -26,19 +26,30 @@ def _quiet_stderr():
 
 def _parse(xml: str, source: str):
     try:
-        ET.fromstring(xml)
+        root = ET.fromstring(xml)
     except ET.ParseError as e:
         raise URDFError(f"{source}: malformed XML: {e}") from None
     from urdf_parser_py.urdf import URDF
 
     with _quiet_stderr() as err:
         try:
-            robot = URDF.from_xml_string(xml)
+            return URDF.from_xml_string(xml)
         except Exception as e:  # urdf_parser_py raises bare exceptions on schema errors
+            first_error = e
             detail = err.getvalue().strip().splitlines()
-            extra = f" ({detail[-1]})" if detail else ""
-            raise URDFError(f"{source}: not a valid URDF robot description: {e}{extra}") from None
-    return robot
+        # urdf_parser_py only knows the ROS-2 style <transmission>; older (ROS-1) ones, as in
+        # the PR2 or xArm descriptions, make it fail although they play no part in kinematics
+        # or dynamics. Retry without them before giving up.
+        transmissions = [t for t in root.findall("transmission")]
+        if transmissions:
+            for t in transmissions:
+                root.remove(t)
+            try:
+                return URDF.from_xml_string(ET.tostring(root, encoding="unicode"))
+            except Exception:
+                pass
+    extra = f" ({detail[-1]})" if detail else ""
+    raise URDFError(f"{source}: not a valid URDF robot description: {first_error}{extra}") from None
 
 
 def xacro_to_urdf_string(xacro_filename: str) -> str:
