@@ -287,10 +287,12 @@ class RigidBodyDynamics:
             raise ShapeError(f"{what}: expected {self.ndof} rows (one per actuated joint), got shape {x.shape}")
         return x
 
-    @staticmethod
-    def _gravity(gravity):
+    _DEFAULT_GRAVITY_DM = cs.DM(DEFAULT_GRAVITY)  # reused: building a DM costs ~15 µs per call
+
+    @classmethod
+    def _gravity(cls, gravity):
         if gravity is None:
-            return cs.DM(DEFAULT_GRAVITY)
+            return cls._DEFAULT_GRAVITY_DM
         g = gravity if isinstance(gravity, (cs.DM, cs.SX, cs.MX)) else cs.DM(np.asarray(gravity, float).reshape(-1))
         if g.numel() != 3:
             raise ShapeError(f"gravity must be a 3-vector (m/s², root frame), got shape {g.shape}")

@@ -697,7 +697,12 @@ def _safe(label: str) -> str:
 
 
 def _add_floating_base(urdf) -> None:
-    """Insert x, y, z prismatic and yaw, pitch, roll revolute joints above the root link."""
+    """Insert x, y, z prismatic and yaw, pitch, roll revolute joints above the root link.
+
+    The base pose is then ``transl(x, y, z) @ Rz(yaw) Ry(pitch) Rx(roll)`` (URDF rpy), and the
+    dynamics treats these six joints like any other; like every Euler-angle chart it is
+    singular (the mass matrix loses rank) at pitch = ±π/2.
+    """
     from urdf_parser_py.urdf import Joint as UJoint, JointLimit, Link as ULink, Pose
 
     root = urdf.get_root()
