@@ -1,0 +1,563 @@
+#!/usr/bin/env python3
+"""Run every benchmark case, under this project's optas and the published one.
+
+    python benchmarks/run.py                 # everything (about 10 minutes)
+    python benchmarks/run.py --quick         # smoke test, well under a minute or two
+    python benchmarks/run.py --only fig8     # one case group (fig8, tracik, long_horizon, mpc)
+    python benchmarks/run.py --no-published  # ours (and TracIK) only
+    python benchmarks/run.py --report-only   # re-print the tables/plots from saved JSONs
+
+Each case is a script in benchmarks/cases/ that uses only the public optas
+API; it is run in a subprocess pinned to one core (``taskset -c 0``) by:
+  ours       the project's virtualenv (.venv/bin/python, else this interpreter)
+  published  benchmarks/.venv-published (created on first use with
+             ``python -m venv`` + ``pip install pyoptas pytracik``; it is big,
+             about 1.3 GB, because pyoptas pulls VTK)
+Raw JSONs go to benchmarks/results/raw/<impl>/, plots (PNG) and summary.md to
+benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+CASES = HERE / "cases"
+RESULTS = HERE / "results"
+PUB_VENV = HERE / ".venv-published"
+OURS_VENV = ROOT / ".venv"
+
+GROUPS = ("fig8", "tracik", "long_horizon", "mpc")
+FIG8_SOLVERS = ("slsqp", "ipopt", "sqpmethod", "fast")
+LH_SOLVERS = ("ipopt", "fast")
+MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
+
+
+# --------------------------------------------------------------------------
+# Interpreters
+# --------------------------------------------------------------------------
+
+
+def venv_python(venv: Path) -> Path:
+    return venv / "bin" / "python"
+
+
+def ours_python() -> str:
+    p = venv_python(OURS_VENV)
+    return str(p) if p.exists() else sys.executable
+
+
+def has_module(python: str, code: str) -> bool:
+    r = subprocess.run([python, "-c", code], capture_output=True, text=True)
+    return r.returncode == 0
+
+
+def ensure_published_venv() -> str | None:
+    py = venv_python(PUB_VENV)
+    if py.exists() and has_module(str(py), "import importlib.metadata as m; m.version('pyoptas')"):
+        if not has_module(str(py), "import trac_ik"):
+            subprocess.run([str(py), "-m", "pip", "install", "-q", "pytracik"], check=False)
+        return str(py)
+    print(f"* creating the published-package venv in {PUB_VENV.relative_to(ROOT)} "
+          "(pip install pyoptas pytracik; ~1.3 GB, a few minutes) ...", flush=True)
+    base = getattr(sys, "_base_executable", None) or shutil.which("python3") or sys.executable
+    if not py.exists():
+        subprocess.run([base, "-m", "venv", str(PUB_VENV)], check=True)
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "pyoptas", "pytracik"])
+    if r.returncode != 0:
+        print("  ! pip install pyoptas failed; skipping the published package", flush=True)
+        return None
+    return str(py)
+
+
+def ensure_tracik(python: str) -> None:
+    if not has_module(python, "import trac_ik"):
+        print(f"* installing pytracik into {python} (the 'bench' extra)", flush=True)
+        subprocess.run([python, "-m", "pip", "install", "-q", "pytracik"], check=False)
+
+
+# --------------------------------------------------------------------------
+# Jobs
+# --------------------------------------------------------------------------
+
+
+def plan(args) -> list[dict]:
+    quick = args.quick
+    cycles = args.cycles or (50 if quick else 2000)
+    mpc_cycles = args.mpc_cycles or (30 if quick else 300)
+    Ts = [int(t) for t in args.T.split(",")] if args.T else ([10, 20] if quick else [50, 100, 200, 400])
+    impls = ["ours"] + ([] if args.no_published else ["published"])
+    only = set(args.only.split(",")) if args.only else set(GROUPS)
+    bad = only - set(GROUPS)
+    if bad:
+        raise SystemExit(f"--only: unknown case group(s) {sorted(bad)}; choose from {GROUPS}")
+    jobs = []
+    if "fig8" in only:
+        for manip in (0, 1):
+            for s in FIG8_SOLVERS:
+                for impl in impls:
+                    jobs.append(dict(group="fig8", key=f"fig8_{s}_manip{manip}", impl=impl,
+                                     script="fig8_ik.py",
+                                     argv=["--solver", s, "--manip", str(manip), "--cycles", str(cycles)]))
+    if "tracik" in only:
+        jobs.append(dict(group="tracik", key="fig8_tracik", impl="tracik", script="fig8_tracik.py",
+                         argv=["--cycles", str(cycles)]))
+    if "long_horizon" in only:
+        for s in LH_SOLVERS:
+            for T in Ts:
+                for impl in impls:
+                    jobs.append(dict(group="long_horizon", key=f"lh_{s}_T{T}", impl=impl,
+                                     script="long_horizon.py", argv=["--solver", s, "--T", str(T)]))
+    if "mpc" in only:
+        for s in MPC_SOLVERS:
+            for impl in impls:
+                jobs.append(dict(group="mpc", key=f"mpc_{s}", impl=impl, script="mpc_point_mass.py",
+                                 argv=["--solver", s, "--cycles", str(mpc_cycles)]))
+    return jobs
+
+
+def json_path(job) -> Path:
+    return RESULTS / "raw" / job["impl"] / f"{job['key']}.json"
+
+
+def run_jobs(jobs, pythons, args) -> None:
+    taskset = shutil.which("taskset")
+    if not taskset:
+        print("! taskset not found: timings are NOT pinned to one core", flush=True)
+    env = dict(os.environ)
+    env["MPLBACKEND"] = "Agg"
+    env.setdefault("PYTHONWARNINGS", "ignore")
+    n = len(jobs)
+    t_all = time.perf_counter()
+    for i, job in enumerate(jobs, 1):
+        out = json_path(job)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        py = pythons[job["impl"]]
+        cmd = ([taskset, "-c", str(args.core)] if taskset else []) + [
+            py, str(CASES / job["script"]), *job["argv"], "--json", str(out)]
+        label = f"[{i:>2}/{n}] {job['key']:<24} {job['impl']:<9}"
+        print(label, end=" ", flush=True)
+        t0 = time.perf_counter()
+        if out.exists():
+            out.unlink()
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout, env=env, cwd=ROOT)
+            code, err = r.returncode, r.stderr
+        except subprocess.TimeoutExpired:
+            code, err = "timeout", f"timed out after {args.timeout} s"
+            out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
+        dt = time.perf_counter() - t0
+        status = "?"
+        if out.exists():
+            d = json.loads(out.read_text())
+            status = d.get("status", "?")
+            if status != "ok":
+                status += f" ({d.get('reason', '')[:90]})"
+        else:
+            status = f"error (exit {code}, no JSON): {err.strip().splitlines()[-1] if err.strip() else ''}"
+            out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": status}))
+        print(f"{dt:7.1f} s  {status}", flush=True)
+    print(f"all cases: {time.perf_counter() - t_all:.0f} s", flush=True)
+
+
+# --------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------
+
+
+CLOCK = "cpu"  # "cpu": time.process_time of the case process; "wall": time.perf_counter
+
+
+def cyc(d):
+    """Per-cycle times [s] of a JSON for the chosen clock."""
+    if CLOCK == "cpu" and "cycle_cpu_s" in d:
+        return d["cycle_cpu_s"]
+    return d["cycle_s"]
+
+
+def phase(d, what):
+    """build/setup/solve time [s] of a long-horizon JSON for the chosen clock."""
+    if CLOCK == "cpu" and f"{what}_cpu_s" in d:
+        return d[f"{what}_cpu_s"]
+    return d[f"{what}_s"]
+
+
+ALLOWED: set | None = None  # (impl, key) pairs of this run; others are not reported
+
+
+def load(impl, key):
+    if ALLOWED is not None and (impl, key) not in ALLOWED:
+        return None
+    p = RESULTS / "raw" / impl / f"{key}.json"
+    if not p.exists():
+        return None
+    return json.loads(p.read_text())
+
+
+def stats_ms(d):
+    import numpy as np
+
+    c = np.asarray(cyc(d)) * 1e3
+    return {"median": float(np.median(c)), "mean": float(c.mean()), "std": float(c.std()),
+            "p95": float(np.percentile(c, 95)), "n": int(c.size)}
+
+
+def cell(d, what):
+    """Formatted cell for a per-cycle JSON: n/a, error, or the statistic."""
+    if d is None:
+        return "-"
+    if d.get("status") == "n/a":
+        return "n/a"
+    if d.get("status") != "ok":
+        return "error"
+    s = stats_ms(d)
+    return f"{s[what]:.3f}" if s[what] < 100 else f"{s[what]:.1f}"
+
+
+def ratio(dp, do, what):
+    if not (dp and do and dp.get("status") == "ok" and do.get("status") == "ok"):
+        return "-"
+    return f"{stats_ms(dp)[what] / stats_ms(do)[what]:.2f}x"
+
+
+def solved_cell(d):
+    if not d or d.get("status") != "ok":
+        return "-"
+    s = d["solved"]
+    return f"{100.0 * sum(s) / len(s):.1f}%"
+
+
+def err_cell(d, key="pos_err_m", scale=1e3):
+    if not d or d.get("status") != "ok":
+        return "-"
+    import numpy as np
+
+    return f"{float(np.max(d[key])) * scale:.2f}"
+
+
+def table(rows, header) -> str:
+    w = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
+    line = lambda r: "  ".join(str(x).rjust(w[i]) if i else str(x).ljust(w[i]) for i, x in enumerate(r))
+    sep = "  ".join("-" * x for x in w)
+    return "\n".join([line(header), sep] + [line(r) for r in rows])
+
+
+def md_table(rows, header) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def fit_exponent(Ts, ys):
+    """Least-squares slope of log(y) against log(T): y ~ T^k."""
+    import numpy as np
+
+    pts = [(t, y) for t, y in zip(Ts, ys) if y and y > 0]
+    if len(pts) < 2:
+        return None
+    x = np.log([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def report(jobs) -> str:
+    keys_by_group = {}
+    for j in jobs:
+        keys_by_group.setdefault(j["group"], [])
+        if j["key"] not in keys_by_group[j["group"]]:
+            keys_by_group[j["group"]].append(j["key"])
+    sections = []
+
+    fig8 = keys_by_group.get("fig8", []) + keys_by_group.get("tracik", [])
+    if fig8:
+        rows = []
+        for key in fig8:
+            if key == "fig8_tracik":
+                d = load("tracik", key)
+                rows.append(["TracIK (6-D pose)", "-", "-", "-", cell(d, "median"), cell(d, "mean"), cell(d, "p95"),
+                             "-", "-", "-", solved_cell(d), err_cell(d)])
+                continue
+            dp, do = load("published", key), load("ours", key)
+            rows.append([key.replace("fig8_", ""),
+                         cell(dp, "median"), cell(dp, "mean"), cell(dp, "p95"),
+                         cell(do, "median"), cell(do, "mean"), cell(do, "p95"),
+                         ratio(dp, do, "median"), ratio(dp, do, "mean"), ratio(dp, do, "p95"),
+                         f"{solved_cell(dp)} / {solved_cell(do)}",
+                         f"{err_cell(dp)} / {err_cell(do)}"])
+        header = ["fig-8 IK [ms/cycle]", "pub med", "pub mean", "pub p95", "ours med", "ours mean", "ours p95",
+                  "ratio med", "ratio mean", "ratio p95", "solved pub/ours", "max err mm pub/ours"]
+        sections.append(("fig-8 IK: per-cycle time (reset_initial_seed + reset_parameters + solve), ms;"
+                         " ratio = published / ours (>1: ours faster); TracIK row in the 'ours' columns",
+                         rows, header))
+
+    lh = keys_by_group.get("long_horizon", [])
+    if lh:
+        rows = []
+        fits = {}
+        for key in lh:
+            solver, T = key.split("_")[1], int(key.split("_T")[1])
+            for impl in ("published", "ours"):
+                d = load(impl, key)
+                if d is None:
+                    continue
+                if d.get("status") != "ok":
+                    rows.append([f"{solver} T={T}", impl, d.get("status"), "", "", "", "", "", ""])
+                    continue
+                rows.append([f"{solver} T={T}", impl, f"{phase(d, 'build'):.3f}", f"{phase(d, 'setup'):.3f}",
+                             f"{phase(d, 'solve'):.3f}", str(d.get("iterations")), "yes" if d["did_solve"] else "NO",
+                             f"{d['peak_rss_mb']:.0f}", f"{d['peak_rss_mb'] - d['rss_after_import_mb']:.0f}"])
+                fits.setdefault((solver, impl), []).append((T, phase(d, "build"), phase(d, "setup"), phase(d, "solve")))
+        header = ["long horizon", "impl", "build s", "setup s", "solve s", "iters", "solved",
+                  "peak RSS MiB", "RSS-import MiB"]
+        sections.append(("long horizon: build / setup / solve [s], peak memory = ru_maxrss of the case process",
+                         rows, header))
+        frows = []
+        for (solver, impl), pts in sorted(fits.items()):
+            Ts = [p[0] for p in pts]
+            e = [fit_exponent(Ts, [p[i] for p in pts]) for i in (1, 2, 3)]
+            frows.append([f"{solver}", impl] + ["-" if x is None else f"{x:.2f}" for x in e]
+                         + ["linear" if e[0] is not None and e[0] < 1.2 else "SUPERLINEAR" if e[0] else "-"])
+        sections.append(("long horizon: fitted exponent k in time ~ T^k (1 = linear)", frows,
+                         ["solver", "impl", "k build", "k setup", "k solve", "build growth"]))
+
+    mpc = keys_by_group.get("mpc", [])
+    if mpc:
+        rows = []
+        for key in mpc:
+            dp, do = load("published", key), load("ours", key)
+            rows.append([key.replace("mpc_", ""),
+                         cell(dp, "median"), cell(dp, "mean"), cell(dp, "p95"),
+                         cell(do, "median"), cell(do, "mean"), cell(do, "p95"),
+                         ratio(dp, do, "median"), ratio(dp, do, "mean"), ratio(dp, do, "p95"),
+                         f"{solved_cell(dp)} / {solved_cell(do)}"])
+        header = ["MPC [ms/cycle]", "pub med", "pub mean", "pub p95", "ours med", "ours mean", "ours p95",
+                  "ratio med", "ratio mean", "ratio p95", "solved pub/ours"]
+        sections.append(("point-mass MPC (T=20): per-cycle time, ms; ratio = published / ours", rows, header))
+
+    loads = []
+    for j in jobs:
+        d = load(j["impl"], j["key"])
+        if d and (d.get("env") or {}).get("loadavg"):
+            loads.append(d["env"]["loadavg"][0])
+    clock = ("CPU time of the case process (time.process_time)" if CLOCK == "cpu"
+             else "wall-clock time (time.perf_counter)")
+    head = f"clock: {clock}"
+    if loads:
+        head += f"; 1-min load average seen by the cases: {min(loads):.2f} .. {max(loads):.2f} (2 cores)"
+    text, md = [head], [head]
+    for title, rows, header in sections:
+        text += ["", title, table(rows, header)]
+        md += ["", f"**{title}**", "", md_table(rows, header)]
+    # n/a reasons, once each
+    reasons = set()
+    for j in jobs:
+        d = load(j["impl"], j["key"])
+        if d and d.get("status") in ("n/a", "error"):
+            reasons.add(f"{j['impl']} {j['key']}: {d.get('status')}: {d.get('reason', '')[:300]}")
+    if reasons:
+        text += ["", "not run / failed:"] + [f"  {r}" for r in sorted(reasons)]
+        md += ["", "Not run / failed:", ""] + [f"- {r}" for r in sorted(reasons)]
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "summary.md").write_text("\n".join(md).strip() + "\n")
+    return "\n".join(text)
+
+
+# --------------------------------------------------------------------------
+# Plots
+# --------------------------------------------------------------------------
+
+COLORS = {"published": "tab:blue", "ours": "tab:green", "tracik": "tab:red"}
+
+
+def plots(jobs) -> list[Path]:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+    except ImportError:
+        print("(matplotlib not installed: no plots)")
+        return []
+    saved = []
+    keys = sorted({(j["group"], j["key"], j["impl"]) for j in jobs})
+    ok = {(k, i): load(i, k) for g, k, i in keys}
+    ok = {ki: d for ki, d in ok.items() if d and d.get("status") == "ok"}
+
+    # fig-8: box plots of per-cycle time, one panel per manipulability setting
+    fig8 = [(k, i) for (k, i) in ok if k.startswith("fig8_") and k != "fig8_tracik"]
+    if fig8 or ("fig8_tracik", "tracik") in ok:
+        fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
+        for ax, manip in zip(axes, (0, 1)):
+            data, labels, colors = [], [], []
+            for s in FIG8_SOLVERS:
+                for impl in ("published", "ours"):
+                    d = ok.get((f"fig8_{s}_manip{manip}", impl))
+                    if d:
+                        data.append(np.asarray(cyc(d)) * 1e3)
+                        labels.append(f"{s}\n{impl}")
+                        colors.append(COLORS[impl])
+            d = ok.get(("fig8_tracik", "tracik"))
+            if d and manip == 0:
+                data.append(np.asarray(cyc(d)) * 1e3)
+                labels.append("TracIK")
+                colors.append(COLORS["tracik"])
+            if data:
+                bp = ax.boxplot(data, showfliers=False, patch_artist=True)
+                for patch, c in zip(bp["boxes"], colors):
+                    patch.set_facecolor(c)
+                    patch.set_alpha(0.5)
+                ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
+            ax.set_yscale("log")
+            ax.set_title(f"fig-8 IK, {'with' if manip else 'no'} manipulability term")
+            ax.grid(True, which="both", axis="y", alpha=0.3)
+        axes[0].set_ylabel("per-cycle time [ms] (whiskers 1.5 IQR, no outliers)")
+        fig.tight_layout()
+        saved.append(RESULTS / "fig8_cycle_time_box.png")
+        fig.savefig(saved[-1], dpi=110)
+        plt.close(fig)
+
+        fig, axes = plt.subplots(2, 2, figsize=(13, 8), sharex=True)
+        for col, manip in enumerate((0, 1)):
+            for (k, impl), d in sorted(ok.items()):
+                if not (k.endswith(f"manip{manip}") or (k == "fig8_tracik" and manip == 0)):
+                    continue
+                if not k.startswith("fig8_"):
+                    continue
+                lab = f"{k.replace('fig8_', '').replace(f'_manip{manip}', '')} {impl}"
+                ls = "-" if impl == "ours" else "--" if impl == "published" else ":"
+                axes[0, col].plot(np.asarray(cyc(d)) * 1e3, ls, lw=0.6, label=lab)
+                axes[1, col].plot(np.asarray(d["pos_err_m"]) * 1e3, ls, lw=0.6, label=lab)
+            axes[0, col].set_yscale("log")
+            axes[0, col].set_title(f"fig-8 IK, manipulability {'on' if manip else 'off'}")
+            axes[0, col].set_ylabel("cycle time [ms]")
+            axes[1, col].set_ylabel("position error [mm]")
+            axes[1, col].set_yscale("log")
+            axes[1, col].set_xlabel("cycle")
+            if axes[0, col].get_legend_handles_labels()[0]:
+                axes[0, col].legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        saved.append(RESULTS / "fig8_cycle_time_series.png")
+        fig.savefig(saved[-1], dpi=110)
+        plt.close(fig)
+
+    lh = [(k, i) for (k, i) in ok if k.startswith("lh_")]
+    if lh:
+        fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
+        series = {}
+        for (k, impl), d in ok.items():
+            if not k.startswith("lh_"):
+                continue
+            solver, T = k.split("_")[1], int(k.split("_T")[1])
+            series.setdefault((solver, impl), []).append((T, phase(d, "build"), phase(d, "setup"), phase(d, "solve")))
+        for (solver, impl), pts in sorted(series.items()):
+            pts.sort()
+            Ts = [p[0] for p in pts]
+            for ax, idx, what in zip(axes, (1, 2, 3), ("build", "setup", "solve")):
+                ax.loglog(Ts, [p[idx] for p in pts], "o-" if impl == "ours" else "s--",
+                          color=COLORS[impl], alpha=1.0 if solver == "ipopt" else 0.6,
+                          label=f"{impl} {solver}")
+                ax.set_title(f"long horizon: {what} time")
+                ax.set_xlabel("T (steps)")
+                ax.set_ylabel("seconds")
+                ax.grid(True, which="both", alpha=0.3)
+        if series:
+            Tmin = min(p[0] for v in series.values() for p in v)
+            Tmax = max(p[0] for v in series.values() for p in v)
+            b0 = min(p[1] for v in series.values() for p in v if p[0] == Tmin)
+            axes[0].loglog([Tmin, Tmax], [b0, b0 * Tmax / Tmin], "k:", lw=0.8, label="linear")
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
+        saved.append(RESULTS / "long_horizon.png")
+        fig.savefig(saved[-1], dpi=110)
+        plt.close(fig)
+
+    mpc = [(k, i) for (k, i) in ok if k.startswith("mpc_")]
+    if mpc:
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+        data, labels, colors = [], [], []
+        for (k, impl), d in sorted(ok.items()):
+            if not k.startswith("mpc_"):
+                continue
+            c = np.asarray(cyc(d)) * 1e3
+            axes[0].plot(c, "-" if impl == "ours" else "--", lw=0.7, label=f"{k[4:]} {impl}")
+            data.append(c)
+            labels.append(f"{k[4:]}\n{impl}")
+            colors.append(COLORS[impl])
+        axes[0].set_yscale("log")
+        axes[0].set_xlabel("cycle")
+        axes[0].set_ylabel("cycle time [ms]")
+        axes[0].legend(fontsize=8)
+        axes[0].set_title("point-mass MPC, per-cycle time")
+        bp = axes[1].boxplot(data, showfliers=False, patch_artist=True)
+        for patch, c in zip(bp["boxes"], colors):
+            patch.set_facecolor(c)
+            patch.set_alpha(0.5)
+        axes[1].set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
+        axes[1].set_yscale("log")
+        axes[1].set_title("per-cycle time distribution [ms]")
+        fig.tight_layout()
+        saved.append(RESULTS / "mpc_cycle_time.png")
+        fig.savefig(saved[-1], dpi=110)
+        plt.close(fig)
+    return saved
+
+
+# --------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="few cycles and small T, for smoke-testing")
+    ap.add_argument("--only", help=f"comma-separated case groups: {','.join(GROUPS)}")
+    ap.add_argument("--no-published", action="store_true", help="do not run the published package")
+    ap.add_argument("--report-only", action="store_true", help="only re-print tables and plots from saved JSONs")
+    ap.add_argument("--cycles", type=int, help="fig-8 cycles (default 2000, quick 50)")
+    ap.add_argument("--mpc-cycles", type=int, help="MPC cycles (default 300, quick 30)")
+    ap.add_argument("--T", help="long-horizon T values, comma-separated (default 50,100,200,400; quick 10,20)")
+    ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu",
+                    help="which per-cycle clock the tables and plots use (both are recorded; default cpu)")
+    ap.add_argument("--core", type=int, default=0, help="CPU core for taskset (default 0)")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per case process")
+    args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = args.clock
+
+    jobs = plan(args)
+    if not args.report_only:
+        pythons = {"ours": ours_python()}
+        ensure_tracik(pythons["ours"])
+        pythons["tracik"] = pythons["ours"]
+        if not args.no_published:
+            pub = ensure_published_venv()
+            if pub is None:
+                jobs = [j for j in jobs if j["impl"] != "published"]
+            else:
+                pythons["published"] = pub
+        print(f"ours:      {pythons['ours']}")
+        if "published" in pythons:
+            print(f"published: {pythons['published']}")
+        print(f"{len(jobs)} case runs, pinned with taskset -c {args.core}; raw JSON in "
+              f"{(RESULTS / 'raw').relative_to(ROOT)}/", flush=True)
+        run_jobs(jobs, pythons, args)
+    global ALLOWED
+    ALLOWED = {(j["impl"], j["key"]) for j in jobs}
+    print(report(jobs))
+    for p in plots(jobs):
+        print(f"plot: {p.relative_to(ROOT)}")
+    print(f"summary: {(RESULTS / 'summary.md').relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
