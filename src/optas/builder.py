@@ -3,21 +3,31 @@
 For every model and each of its time-derivative orders ``d`` the builder makes
 a decision variable ``"{name}/{'d'*d}{symbol}/x"`` of shape
 ``num_opt × (T − d)`` (``× T`` with ``derivs_align``) and, for robots, a
-parameter ``"…/p"`` for the parameter joints. :meth:`build` turns it all into
-an :class:`~optas.optimization.Optimization` of the right problem type.
+parameter ``"…/p"`` for the parameter joints. :meth:`OptimizationBuilder.build`
+turns it all into an :class:`~optas.optimization.Optimization` of the right
+problem type.
+
+Each constraint is classified (linear or not in the decision variables; every
+row a bare variable or not) when it is added, looking only at the symbols it
+contains (``cs.symvar``), never at the whole stacked ``x``; so building a
+problem costs time linear in its size.
+
+Labels: decision variables and parameters share one namespace (they are the
+keys of the solvers' seed, parameter and result dicts); cost terms and
+constraints each have their own, as in the published package. A label used
+twice in one namespace is a ``KeyError`` naming it.
 """
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import casadi as cs
 import numpy as np
 
 from .exceptions import ShapeError, unknown_name
-from .models import Model, RobotModel, TaskModel
-from .optimization import Constraint, problem_type
-from .spatialmath import ArrayType
+from .models import Model, RobotModel
+from .optimization import Constraint, Optimization, problem_type
 from .sx_container import SXContainer
 
 _MIN_DT = 1e-6  # seconds; lower bound that keeps optimised time steps positive
@@ -36,20 +46,25 @@ class OptimizationBuilder:
 
     Args:
         T: number of time steps (≥ 1).
-        robots: a :class:`RobotModel` or a list of them.
-        tasks: a :class:`TaskModel` or a list of them.
-        derivs_align: give every derivative order ``T`` columns (default: ``T − d``).
+        robots: a :class:`~optas.models.RobotModel` or a list of them.
+        tasks: a :class:`~optas.models.TaskModel` or a list of them.
+        derivs_align: give every derivative order ``T`` columns (default: order ``d`` has ``T − d``).
         optimize_time: make the ``T − 1`` time steps (seconds) positive decision
-            variables ``"dt"``, see :meth:`get_dt`.
+            variables ``"dt"`` (each ≥ 1e-6 s), see :meth:`get_dt`; they are what
+            :meth:`integrate_model_states` uses when it is given no ``dt``.
     """
 
-    def __init__(self, T: int, robots=None, tasks=None, derivs_align: bool = False, optimize_time: bool = False):
-        if not isinstance(T, (int, np.integer)) or T < 1:
+    def __init__(self, T: int, robots=[], tasks=[], derivs_align: bool = False,  # noqa: B006 (never mutated)
+                 optimize_time: bool = False):
+        if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
             raise ValueError(f"T must be a positive integer number of time steps, got {T!r}")
         self.T = int(T)
         self.derivs_align = bool(derivs_align)
         self.optimize_time = bool(optimize_time)
         self._models: List[Model] = _as_list(robots) + _as_list(tasks)
+        for m in self._models:
+            if not isinstance(m, Model):
+                raise TypeError(f"robots/tasks must be optas models, got {type(m).__name__}")
         names = [m.get_name() for m in self._models]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
@@ -57,14 +72,16 @@ class OptimizationBuilder:
         self._decision_variables = SXContainer()
         self._parameters = SXContainer()
         self._cost_terms = SXContainer()
+        self._cost_xs: Dict[str, List[cs.SX]] = {}
+        self._cost_is_quadratic: Dict[str, bool] = {}  # filled lazily by is_cost_quadratic
         self._constraints: Dict[str, Constraint] = {}
-        # element hash of each symbol -> ("x" | "p", index in the stacked vector)
+        # element hash of each of this builder's symbols -> ("x" | "p", index in the stacked vector)
         self._symbols: Dict[int, Tuple[str, int]] = {}
         self._nx = 0
         self._np = 0
         for model in self._models:
             self._add_model(model)
-        self._dt = None
+        self._dt: Optional[cs.SX] = None
         if self.optimize_time:
             if self.T < 2:
                 raise ValueError("optimize_time needs T ≥ 2 (there are T − 1 time steps)")
@@ -82,13 +99,37 @@ class OptimizationBuilder:
         else:
             self._np += sym.numel()
 
-    def _check_new_label(self, label: str) -> None:
+    def _check_label(self, label: str, namespace: str) -> None:
         if not isinstance(label, str) or not label:
             raise ValueError(f"labels must be non-empty strings, got {label!r}")
-        for what, container in (("decision variable", self._decision_variables), ("parameter", self._parameters),
-                                ("cost term", self._cost_terms), ("constraint", self._constraints)):
-            if label in container:
-                raise KeyError(f"label {label!r} is already used by a {what}; labels must be unique")
+        if namespace == "variable":
+            for what, container in (("decision variable", self._decision_variables),
+                                    ("parameter", self._parameters)):
+                if label in container:
+                    raise KeyError(f"label {label!r} is already used by a {what}; "
+                                   "decision-variable and parameter labels must be unique")
+        elif namespace == "cost":
+            if label in self._cost_terms:
+                raise KeyError(f"cost term label {label!r} is already used; cost term labels must be unique")
+        elif label in self._constraints:
+            raise KeyError(f"constraint label {label!r} is already used; constraint labels must be unique")
+
+    def _unique_constraint_label(self, base: str) -> str:
+        """``base``, or ``base_2``, ``base_3``, ... for labels the builder makes itself."""
+        label, k = base, 1
+        while label in self._constraints:
+            k += 1
+            label = f"{base}_{k}"
+        return label
+
+    @staticmethod
+    def _check_dims(name: str, m, n, allow_empty: bool = False) -> Tuple[int, int]:
+        out = []
+        for what, v in (("m", m), ("n", n)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if allow_empty else 1):
+                raise ValueError(f"{name!r}: {what} must be a positive integer, got {v!r}")
+            out.append(int(v))
+        return out[0], out[1]
 
     def _n_columns(self, time_deriv: int) -> int:
         return self.T if self.derivs_align else self.T - time_deriv
@@ -102,27 +143,34 @@ class OptimizationBuilder:
                     f"T ≥ {d + 1} (or derivs_align=True)"
                 )
             if isinstance(model, RobotModel):
-                self.add_decision_variables(model.state_optimized_name(d), model.num_opt_joints, n)
-                self.add_parameter(model.state_parameter_name(d), model.num_param_joints, n)
+                self._new_variable(model.state_optimized_name(d), model.num_opt_joints, n, False)
+                self._new_parameter(model.state_parameter_name(d), model.num_param_joints, n)
             else:
-                self.add_decision_variables(model.state_optimized_name(d), model.dim, n,
-                                            is_discrete=getattr(model, "is_discrete", False))
+                self._new_variable(model.state_optimized_name(d), model.dim, n, getattr(model, "is_discrete", False))
 
-    def add_decision_variables(self, name: str, m: int = 1, n: int = 1, is_discrete: bool = False) -> cs.SX:
-        """Add an m×n decision variable labelled ``name`` (integer if ``is_discrete``) and return it."""
-        self._check_new_label(name)
-        x = cs.SX.sym(name, int(m), int(n))
+    def _new_variable(self, name: str, m: int, n: int, is_discrete: bool) -> cs.SX:
+        self._check_label(name, "variable")
+        x = cs.SX.sym(name, m, n)
         self._decision_variables.add(name, x, is_discrete)
         self._register("x", x)
         return x
 
-    def add_parameter(self, name: str, m: int = 1, n: int = 1) -> cs.SX:
-        """Add an m×n parameter labelled ``name`` (set with ``reset_parameters``) and return it."""
-        self._check_new_label(name)
-        p = cs.SX.sym(name, int(m), int(n))
+    def _new_parameter(self, name: str, m: int, n: int) -> cs.SX:
+        self._check_label(name, "variable")
+        p = cs.SX.sym(name, m, n)
         self._parameters[name] = p
         self._register("p", p)
         return p
+
+    def add_decision_variables(self, name: str, m: int = 1, n: int = 1, is_discrete: bool = False) -> cs.SX:
+        """Add an m×n decision variable labelled ``name`` (integer if ``is_discrete``) and return it."""
+        m, n = self._check_dims(name, m, n)
+        return self._new_variable(name, m, n, bool(is_discrete))
+
+    def add_parameter(self, name: str, m: int = 1, n: int = 1) -> cs.SX:
+        """Add an m×n parameter labelled ``name`` (its value is set with a solver's ``reset_parameters``)."""
+        m, n = self._check_dims(name, m, n)
+        return self._new_parameter(name, m, n)
 
     # --------------------------------------------------------------------- lookup
 
@@ -149,15 +197,22 @@ class OptimizationBuilder:
             )
         return model
 
-    def _column(self, states: cs.SX, t: int, name: str, time_deriv: int) -> cs.SX:
+    @staticmethod
+    def _column(states: cs.SX, t: int, name: str, time_deriv: int) -> cs.SX:
         n = states.shape[1]
+        if isinstance(t, bool) or not isinstance(t, (int, np.integer)):
+            raise TypeError(f"time index t for {name!r} must be an integer, got {t!r}")
         if not -n <= t < n:
             raise IndexError(f"time index t={t} is out of range for {name!r} (order {time_deriv}): "
                              f"it has {n} columns, so -{n} ≤ t < {n}")
-        return states[:, t % n]
+        return states[:, int(t) % n]
 
     def get_model_states(self, name: str, time_deriv: int = 0) -> cs.SX:
-        """Decision-variable states of model ``name`` (optimised joints for robots)."""
+        """Decision-variable states of model ``name`` of order ``time_deriv`` (optimised joints for robots).
+
+        Shape ``num_opt × (T − time_deriv)`` (``× T`` with ``derivs_align``); units
+        are the model's (rad or m for robot joints) per second per order.
+        """
         model = self._model_and_check(name, time_deriv)
         return self._decision_variables[model.state_optimized_name(time_deriv)]
 
@@ -166,24 +221,30 @@ class OptimizationBuilder:
         return self._column(self.get_model_states(name, time_deriv), t, name, time_deriv)
 
     def get_model_parameters(self, name: str, time_deriv: int = 0) -> cs.SX:
-        """Parameter states of robot ``name`` (its parameter joints)."""
+        """Parameter states of robot ``name`` (its parameter joints, ``num_param × n``)."""
         model = self._model_and_check(name, time_deriv)
         if not isinstance(model, RobotModel):
             raise TypeError(f"model {name!r} is a task model; only robots have parameter states")
         return self._parameters[model.state_parameter_name(time_deriv)]
 
     def get_model_parameter(self, name: str, t: int, time_deriv: int = 0) -> cs.SX:
-        """Column ``t`` of :meth:`get_model_parameters`."""
+        """Column ``t`` (negative counts from the end) of :meth:`get_model_parameters`."""
         return self._column(self.get_model_parameters(name, time_deriv), t, name, time_deriv)
 
     def get_robot_states_and_parameters(self, name: str, time_deriv: int = 0) -> cs.SX:
-        """Full ``ndof × n`` joint trajectory of robot ``name``: decision and parameter joints merged."""
+        """Full ``ndof × n`` joint trajectory of robot ``name``: decision and parameter joints merged.
+
+        Rows follow ``actuated_joint_names``; ``n`` is the number of columns of
+        that order (``T − time_deriv``, or ``T`` with ``derivs_align``).
+        """
         model = self._model_and_check(name, time_deriv)
         if not isinstance(model, RobotModel):
             return self.get_model_states(name, time_deriv)
         X = self.get_model_states(name, time_deriv)
+        if not model.num_param_joints:
+            return X
         P = self.get_model_parameters(name, time_deriv)
-        rows = [None] * model.ndof
+        rows: List[Optional[cs.SX]] = [None] * model.ndof
         for k, i in enumerate(model.optimized_joint_indexes):
             rows[i] = X[k, :]
         for k, i in enumerate(model.parameter_joint_indexes):
@@ -191,122 +252,141 @@ class OptimizationBuilder:
         return cs.vertcat(*rows)
 
     def get_dt(self) -> cs.SX:
-        """The ``T − 1`` optimised time steps (seconds); needs ``optimize_time=True``."""
+        """The ``(T − 1)×1`` optimised time steps (seconds); needs ``optimize_time=True``."""
         if self._dt is None:
             raise ValueError("get_dt() needs OptimizationBuilder(..., optimize_time=True)")
         return self._dt
 
     # ---------------------------------------------------------------- expressions
 
-    def _as_sx(self, value, label: str, what: str) -> cs.SX:
+    @staticmethod
+    def _as_sx(value, label: str, what: str) -> cs.SX:
         if isinstance(value, cs.SX):
             return value
         if isinstance(value, cs.MX):
-            raise TypeError(f"{label!r}: {what} is an MX expression; the builder works with SX (use SX symbols)")
+            raise TypeError(f"{label!r}: {what} is an MX expression; the builder works with SX "
+                            "(use the SX symbols the builder returns)")
+        if isinstance(value, cs.DM):
+            return cs.SX(value)
         try:
-            return cs.SX(cs.DM(np.asarray(value, dtype=float)) if not isinstance(value, cs.DM) else value)
-        except Exception:
-            raise TypeError(f"{label!r}: {what} of type {type(value).__name__} is not an array") from None
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{label!r}: {what} of type {type(value).__name__} is not an array of numbers "
+                            "or a casadi expression") from None
+        if a.ndim > 2:
+            raise ShapeError(f"{label!r}: {what} has {a.ndim} dimensions (shape {a.shape}); at most 2 are allowed")
+        return cs.SX(cs.DM(a))
 
-    def _dependencies(self, expr: cs.SX, label: str) -> List[int]:
-        """Indexes into ``x`` that ``expr`` depends on; rejects foreign symbols."""
+    def _x_symbols(self, expr: cs.SX, label: str) -> List[cs.SX]:
+        """The decision-variable symbols ``expr`` contains; rejects symbols that are not this builder's."""
         xs = []
         for s in cs.symvar(expr):
             entry = self._symbols.get(s.element_hash())
             if entry is None:
                 raise ValueError(
                     f"{label!r} depends on symbol {s.name()!r}, which is not a decision variable or parameter "
-                    "of this builder (another builder's variable, or a free casadi symbol)"
+                    "of this builder (a variable of another builder, or a free casadi symbol)"
                 )
             if entry[0] == "x":
-                xs.append(entry[1])
+                xs.append(s)
         return xs
 
-    def _broadcast(self, lhs: cs.SX, rhs: cs.SX, label: str) -> Tuple[cs.SX, cs.SX]:
-        if lhs.shape == rhs.shape:
-            return lhs, rhs
-        if rhs.numel() == 1:
-            return lhs, cs.repmat(rhs, *lhs.shape)
-        if lhs.numel() == 1:
-            return cs.repmat(lhs, *rhs.shape), rhs
-        if lhs.numel() == rhs.numel() and 1 in lhs.shape and 1 in rhs.shape:
-            return cs.vec(lhs), cs.vec(rhs)  # a row and a column of the same length
-        raise ShapeError(f"constraint {label!r}: shapes {lhs.shape} and {rhs.shape} do not broadcast")
+    @staticmethod
+    def _broadcast(a: cs.SX, b: cs.SX, label: str, names=("lhs", "rhs")) -> Tuple[cs.SX, cs.SX]:
+        """NumPy-style broadcasting of two ≤2-D arrays; a row and a column of one length pair up elementwise."""
+        if a.shape == b.shape:
+            return a, b
+        if a.is_vector() and b.is_vector() and a.numel() == b.numel():
+            return cs.vec(a), cs.vec(b)
+        shape = []
+        for da, db in zip(a.shape, b.shape):
+            if da != db and 1 not in (da, db):
+                raise ShapeError(f"{label!r}: {names[0]} shape {a.shape} and {names[1]} shape {b.shape} "
+                                 "do not broadcast")
+            shape.append(max(da, db) if 0 not in (da, db) else 0)
+        m, n = shape
+        return (cs.repmat(a, m // a.shape[0], n // a.shape[1]) if a.shape != (m, n) else a,
+                cs.repmat(b, m // b.shape[0], n // b.shape[1]) if b.shape != (m, n) else b)
 
     def add_cost_term(self, name: str, cost_term) -> None:
-        """Add a scalar cost term (terms are summed)."""
-        self._check_new_label(name)
+        """Add a scalar cost term labelled ``name`` (all terms are summed into the cost)."""
+        self._check_label(name, "cost")
         c = self._as_sx(cost_term, name, "the cost term")
         if c.numel() != 1:
-            raise ShapeError(f"cost term {name!r} must be scalar, got shape {c.shape} (use optas.sumsqr or sum)")
-        self._dependencies(c, name)
+            raise ShapeError(f"cost term {name!r} must be scalar (1×1), got shape {c.shape} "
+                             "(reduce it, e.g. with optas.sumsqr or optas.sum1)")
+        xs = self._x_symbols(c, name)
         self._cost_terms[name] = c
+        # Classified lazily (see is_cost_quadratic): one nonquadratic term settles the question.
+        self._cost_xs[name] = xs
+
+    def _term_is_quadratic(self, name: str) -> bool:
+        if name not in self._cost_is_quadratic:
+            xs = self._cost_xs[name]
+            self._cost_is_quadratic[name] = not xs or bool(cs.is_quadratic(self._cost_terms[name], cs.vertcat(*xs)))
+        return self._cost_is_quadratic[name]
 
     def is_cost_quadratic(self) -> bool:
-        """True when the summed cost is at most quadratic in the decision variables."""
-        return all(self._term_is_quadratic(c) for c in self._cost_terms.values())
+        """True when the summed cost is at most quadratic in the decision variables (parameters may enter freely)."""
+        # Terms already known to be nonquadratic first, so the answer usually costs one test at most.
+        known_bad = any(v is False for v in self._cost_is_quadratic.values())
+        return not known_bad and all(self._term_is_quadratic(name) for name in self._cost_terms)
 
-    def _term_is_quadratic(self, c: cs.SX) -> bool:
-        xs = [s for s in cs.symvar(c) if self._symbols[s.element_hash()][0] == "x"]
-        return not xs or bool(cs.is_quadratic(c, cs.vertcat(*xs)))
-
-    def _add_constraint(self, label: str, g: cs.SX, lb, ub, is_equality: bool) -> None:
-        self._check_new_label(label)
-        g = cs.vec(g)
+    def _add_constraint(self, label: str, g: cs.SX, lb, ub, is_equality: bool, xs: List[cs.SX]) -> None:
+        """Store ``lb ≤ g ≤ ub`` (``lb``/``ub`` free of decision variables); ``xs``: the x symbols of ``g``."""
+        g = cs.densify(cs.vec(g))
         n = g.numel()
         if n == 0:
             raise ShapeError(f"constraint {label!r} is empty")
-        lb, ub = (cs.vec(cs.SX(b) if not isinstance(b, cs.SX) else b) for b in (lb, ub))
+        if not xs:
+            raise ValueError(f"constraint {label!r} does not depend on any decision variable; a solver cannot "
+                             "change it")
+        lb, ub = (cs.densify(cs.vec(b if isinstance(b, cs.SX) else cs.SX(b))) for b in (lb, ub))
         lb = lb if lb.numel() == n else cs.repmat(lb, n, 1)
         ub = ub if ub.numel() == n else cs.repmat(ub, n, 1)
-        deps = self._dependencies(g, label)
-        for side in (lb, ub):
-            if self._dependencies(side, label):
-                raise AssertionError("internal: bounds must not depend on decision variables")
-        if not deps:
-            raise ValueError(
-                f"constraint {label!r} does not depend on any decision variable; a solver cannot change it"
-            )
-        syms = [s for s in cs.symvar(g) if self._symbols[s.element_hash()][0] == "x"]
-        is_linear = bool(cs.is_linear(g, cs.vertcat(*syms)))
+        if len(xs) > 1:  # symbols gathered from several sides may repeat; is_linear needs them distinct
+            xs = list({e.element_hash(): e for e in xs}.values())
+        is_linear = bool(cs.is_linear(g, cs.vertcat(*xs)))
         bound_indexes = None
-        if is_linear:
-            entries = cs.vertsplit(g)
-            if all(e.is_symbolic() for e in entries):
-                bound_indexes = [self._symbols[e.element_hash()][1] for e in entries]
-        self._constraints[label] = Constraint(label, g, lb, ub, is_equality, is_linear, bound_indexes)
+        if is_linear and g.is_valid_input():  # every row one bare symbol
+            entries = [self._symbols[e.element_hash()] for e in cs.vertsplit(g)]
+            if all(kind == "x" for kind, _ in entries):
+                bound_indexes = [i for _, i in entries]
+        self._constraints[label] = Constraint(label, g, lb, ub, bool(is_equality), is_linear, bound_indexes)
 
-    def _depends_on_x(self, expr: cs.SX, label: str) -> bool:
-        return bool(self._dependencies(expr, label))
+    def _sides(self, name: str, lhs, rhs, what=("lhs", "rhs")):
+        self._check_label(name, "constraint")
+        lhs = self._as_sx(lhs, name, what[0])
+        rhs = self._as_sx(0.0 if rhs is None else rhs, name, what[1])
+        lhs, rhs = self._broadcast(lhs, rhs, name, what)
+        return lhs, rhs, self._x_symbols(lhs, name), self._x_symbols(rhs, name)
 
     def add_equality_constraint(self, name: str, lhs, rhs=None, reduce_constraint: bool = False) -> None:
-        """Add ``lhs == rhs`` (``rhs`` defaults to 0); ``reduce_constraint`` states it as ``‖lhs − rhs‖² == 0``."""
-        lhs = self._as_sx(lhs, name, "lhs")
-        rhs = self._as_sx(0.0 if rhs is None else rhs, name, "rhs")
-        lhs, rhs = self._broadcast(lhs, rhs, name)
+        """Add ``lhs == rhs`` elementwise (``rhs`` defaults to 0).
+
+        With ``reduce_constraint`` the block becomes the single row
+        ``‖lhs − rhs‖² == 0`` (nonlinear). Solvers receive equalities as rows
+        with equal lower and upper bounds.
+        """
+        lhs, rhs, lx, rx = self._sides(name, lhs, rhs)
         if reduce_constraint:
-            self._add_constraint(name, cs.sumsqr(lhs - rhs), 0.0, 0.0, True)
-            return
-        lx, rx = self._depends_on_x(lhs, name), self._depends_on_x(rhs, name)
-        if lx and not rx:
-            self._add_constraint(name, lhs, rhs, rhs, True)
+            self._add_constraint(name, cs.sumsqr(lhs - rhs), 0.0, 0.0, True, lx + rx)
+        elif lx and not rx:
+            self._add_constraint(name, lhs, rhs, rhs, True, lx)
         elif rx and not lx:
-            self._add_constraint(name, rhs, lhs, lhs, True)
+            self._add_constraint(name, rhs, lhs, lhs, True, rx)
         else:
-            self._add_constraint(name, lhs - rhs, 0.0, 0.0, True)
+            self._add_constraint(name, lhs - rhs, 0.0, 0.0, True, lx + rx)
 
     def add_leq_inequality_constraint(self, name: str, lhs, rhs=None) -> None:
         """Add ``lhs ≤ rhs`` elementwise (``rhs`` defaults to 0)."""
-        lhs = self._as_sx(lhs, name, "lhs")
-        rhs = self._as_sx(0.0 if rhs is None else rhs, name, "rhs")
-        lhs, rhs = self._broadcast(lhs, rhs, name)
-        lx, rx = self._depends_on_x(lhs, name), self._depends_on_x(rhs, name)
+        lhs, rhs, lx, rx = self._sides(name, lhs, rhs)
         if lx and not rx:
-            self._add_constraint(name, lhs, -np.inf, rhs, False)
+            self._add_constraint(name, lhs, -np.inf, rhs, False, lx)
         elif rx and not lx:
-            self._add_constraint(name, rhs, lhs, np.inf, False)
+            self._add_constraint(name, rhs, lhs, np.inf, False, rx)
         else:
-            self._add_constraint(name, lhs - rhs, -np.inf, 0.0, False)
+            self._add_constraint(name, lhs - rhs, -np.inf, 0.0, False, lx + rx)
 
     def add_geq_inequality_constraint(self, name: str, lhs, rhs=None) -> None:
         """Add ``lhs ≥ rhs`` elementwise (``rhs`` defaults to 0)."""
@@ -314,23 +394,32 @@ class OptimizationBuilder:
 
     def add_bound_inequality_constraint(self, name: str, lhs, mid, rhs) -> None:
         """Add ``lhs ≤ mid ≤ rhs`` elementwise."""
+        self._check_label(name, "constraint")
         lhs = self._as_sx(lhs, name, "lower bound")
         mid = self._as_sx(mid, name, "mid")
         rhs = self._as_sx(rhs, name, "upper bound")
-        lhs, mid = self._broadcast(lhs, mid, name)
-        mid, rhs = self._broadcast(mid, rhs, name)
-        if self._depends_on_x(lhs, name) or self._depends_on_x(rhs, name):
-            self._add_constraint(name, cs.vertcat(cs.vec(mid - lhs), cs.vec(rhs - mid)), 0.0, np.inf, False)
+        lhs, mid = self._broadcast(lhs, mid, name, ("lower bound", "mid"))
+        mid, rhs = self._broadcast(mid, rhs, name, ("mid", "upper bound"))
+        lhs, mid = self._broadcast(lhs, mid, name, ("lower bound", "mid"))
+        lx, mx, rx = (self._x_symbols(e, name) for e in (lhs, mid, rhs))
+        if lx or rx:  # bounds that move with x: two rows ≥ 0
+            self._add_constraint(name, cs.vertcat(cs.vec(mid - lhs), cs.vec(rhs - mid)), 0.0, np.inf, False,
+                                 lx + mx + rx)
         else:
-            self._add_constraint(name, mid, lhs, rhs, False)
+            self._add_constraint(name, mid, lhs, rhs, False, mx)
 
     # ---------------------------------------------------------- common constraints
 
     def integrate_model_states(self, name: str, time_deriv: int, dt=None) -> None:
-        """Explicit Euler: ``x_{k+1} = x_k + dt_k · ẋ_k`` between orders ``time_deriv − 1`` and ``time_deriv``.
+        """Explicit Euler between orders ``time_deriv − 1`` and ``time_deriv``: ``x_{k+1} = x_k + dt_k · ẋ_k``.
 
-        ``dt`` (seconds) is a number, a vector of ``T − 1`` steps, or symbolic;
-        with ``optimize_time`` and no ``dt`` the optimised steps are used.
+        Args:
+            name: the model.
+            time_deriv: the higher order (≥ 1); the model needs both orders.
+            dt: time step in seconds: a number, a vector with one entry per step
+                (the first ones are used when it has ``T − 1`` entries), or
+                symbolic (a parameter or decision variables). With
+                ``optimize_time`` and no ``dt``, the optimised steps :meth:`get_dt`.
         """
         if time_deriv < 1:
             raise ValueError(f"integrate_model_states: time_deriv must be ≥ 1, got {time_deriv}")
@@ -348,119 +437,140 @@ class OptimizationBuilder:
         dt = self._as_sx(dt, name, "dt")
         if dt.numel() == 1:
             dt_row = cs.repmat(dt, 1, steps)
-        elif dt.numel() >= steps and 1 in dt.shape:
+        elif dt.is_vector() and dt.numel() in (steps, self.T - 1):
             dt_row = cs.vec(dt)[:steps].T
         else:
-            raise ShapeError(f"integrate_model_states: dt must be a scalar or have {steps} entries, got {dt.shape}")
+            raise ShapeError(f"integrate_model_states({name!r}): dt must be a scalar or a vector of {steps} "
+                             f"(or T − 1 = {self.T - 1}) steps, got shape {dt.shape}")
         rhs = x[:, :-1] + cs.repmat(dt_row, x.shape[0], 1) * xd[:, :steps]
-        self.add_equality_constraint(f"integrate_{model.state_name(time_deriv - 1)}_{time_deriv}", x[:, 1:], rhs)
+        label = self._unique_constraint_label(f"{model.state_name(time_deriv - 1)}_integration")
+        self.add_equality_constraint(label, x[:, 1:], rhs)
 
     def enforce_model_limits(self, name: str, time_deriv: int = 0, lo=None, up=None, safe_frac: float = 1.0) -> None:
-        """Keep the states of order ``time_deriv`` within limits (the model's, unless ``lo``/``up`` given).
+        """Keep every state of order ``time_deriv`` within limits: the model's, unless ``lo``/``up`` are given.
 
-        ``safe_frac`` in (0, 1] shrinks each finite range about its middle to that fraction.
+        ``lo``/``up``: a scalar, a vector with one entry per row of the states,
+        or an array of the states' shape; numbers or parameters. *Fix*:
+        ``safe_frac`` in (0, 1] shrinks each finite range ``[lo, up]`` about its
+        middle to that fraction of its width (the published package scales
+        the limits about zero, which moves an asymmetric range); an infinite
+        side is left as it is. Symbolic limits are assumed finite.
         """
         model = self._model_and_check(name, time_deriv)
+        if not 0 < safe_frac <= 1:
+            raise ValueError(f"enforce_model_limits({name!r}): safe_frac must be in (0, 1], got {safe_frac}")
         if lo is None or up is None:
             mlo, mup = model.get_limits(time_deriv)
             lo = mlo if lo is None else lo
             up = mup if up is None else up
         X = self.get_model_states(name, time_deriv)
-        label = f"{model.state_name(time_deriv)}_limits"
-        if isinstance(lo, cs.SX) or isinstance(up, cs.SX):  # parameter-dependent limits
-            if safe_frac != 1.0:
-                raise ValueError("safe_frac needs numeric limits")
-            n = X.shape[1]
-            self.add_bound_inequality_constraint(label, cs.repmat(cs.vec(lo), 1, n) if cs.vec(lo).numel() > 1 else lo,
-                                                 X, cs.repmat(cs.vec(up), 1, n) if cs.vec(up).numel() > 1 else up)
-            return
-        rows = X.shape[0]
-        lo = _column(lo, rows, f"enforce_model_limits({name!r}) lower limit")
-        up = _column(up, rows, f"enforce_model_limits({name!r}) upper limit")
-        if not 0 < safe_frac <= 1:
-            raise ValueError(f"safe_frac must be in (0, 1], got {safe_frac}")
+        label = self._unique_constraint_label(f"{model.state_name(time_deriv)}_limits")
+        lo = self._as_sx(lo, label, "lower limit")
+        up = self._as_sx(up, label, "upper limit")
+        if lo.is_vector() and lo.numel() == X.shape[0]:
+            lo = cs.vec(lo)
+        if up.is_vector() and up.numel() == X.shape[0]:
+            up = cs.vec(up)
         if safe_frac != 1.0:
-            finite = np.isfinite(lo) & np.isfinite(up)
-            mid, half = 0.5 * (lo + up), 0.5 * (up - lo) * safe_frac
-            lo = np.where(finite, mid - half, lo)
-            up = np.where(finite, mid + half, up)
-        n = X.shape[1]
-        self.add_bound_inequality_constraint(
-            label, np.tile(lo[:, None], (1, n)), X, np.tile(up[:, None], (1, n)))
+            if lo.is_constant() and up.is_constant():
+                lo_n, up_n = cs.evalf(lo).full(), cs.evalf(up).full()
+                lo_n, up_n = np.broadcast_arrays(lo_n, up_n)
+                finite = np.isfinite(lo_n) & np.isfinite(up_n)
+                with np.errstate(invalid="ignore"):  # inf − inf where a side is unbounded; masked out below
+                    mid, half = 0.5 * (lo_n + up_n), 0.5 * (up_n - lo_n) * safe_frac
+                    lo_s, up_s = mid - half, mid + half
+                lo = cs.SX(cs.DM(np.where(finite, lo_s, lo_n)))
+                up = cs.SX(cs.DM(np.where(finite, up_s, up_n)))
+            else:
+                mid, half = 0.5 * (lo + up), 0.5 * (up - lo) * safe_frac
+                lo, up = mid - half, mid + half
+        self.add_bound_inequality_constraint(label, lo, X, up)
+
+    def _config_column(self, name: str, config, x: cs.SX, what: str) -> cs.SX:
+        model = self.get_model(name)
+        if config is None:
+            return cs.SX.zeros(x.shape)
+        config = self._as_sx(config, name, what)
+        if (isinstance(model, RobotModel) and model.num_param_joints and config.is_vector()
+                and config.numel() == model.ndof != x.numel()):
+            config = model.extract_optimized_dimensions(cs.vec(config))  # a full joint vector was given
+        if config.numel() != x.numel() or not config.is_vector():
+            raise ShapeError(f"{what} for {name!r} has shape {config.shape}, expected {x.shape}")
+        return cs.vec(config)
 
     def initial_configuration(self, name: str, init=None, time_deriv: int = 0) -> None:
-        """Fix the first state of order ``time_deriv`` to ``init`` (default zeros)."""
-        self.fix_configuration(name, init, time_deriv, 0, label=f"{self.get_model(name).get_name()}_initial_"
-                               f"{'d' * time_deriv}configuration")
+        """Fix the first state (``t = 0``) of order ``time_deriv`` to ``init`` (default zeros; number or parameter)."""
+        x = self.get_model_state(name, 0, time_deriv)
+        init = self._config_column(name, init, x, "initial_configuration: init")
+        label = self._unique_constraint_label(f"{name}_initial_{'d' * time_deriv}configuration")
+        self.add_equality_constraint(label, x, init)
 
-    def fix_configuration(self, name: str, config=None, time_deriv: int = 0, t: int = 0, label: Optional[str] = None) -> None:
-        """Fix the state of order ``time_deriv`` at time index ``t`` to ``config`` (default zeros)."""
+    def fix_configuration(self, name: str, config=None, time_deriv: int = 0, t: int = 0) -> None:
+        """Fix the state of order ``time_deriv`` at time index ``t`` (negative from the end) to ``config`` (default zeros)."""
         x = self.get_model_state(name, t, time_deriv)
-        config = cs.DM.zeros(x.shape) if config is None else self._as_sx(config, name, "config")
-        if config.numel() != x.numel():
-            raise ShapeError(f"fix_configuration({name!r}): config has shape {config.shape}, expected {x.shape}")
-        label = label or f"{name}_fix_{'d' * time_deriv}configuration_{t}"
-        self.add_equality_constraint(label, x, cs.vec(config))
+        config = self._config_column(name, config, x, "fix_configuration: config")
+        label = self._unique_constraint_label(f"{name}_fix_{'d' * time_deriv}configuration_{t}")
+        self.add_equality_constraint(label, x, config)
 
     def sphere_collision_avoidance_constraints(self, name: str, obstacle_names: Sequence[str],
                                                link_names: Optional[Sequence[str]] = None,
                                                base_link: Optional[str] = None) -> None:
-        """Keep spheres on robot links out of spherical obstacles at every time step.
+        """Keep a sphere about each robot link out of each spherical obstacle, at every time step.
 
-        Adds parameters ``"<link>_radii"``, ``"<obstacle>_position"`` (3×1,
-        metres in ``base_link``'s frame, root by default) and ``"<obstacle>_radii"``
-        where not already present, and ``‖p_link − p_obs‖² ≥ (r_link + r_obs)²``.
+        Adds (where not already present) the parameters ``"<link>_radii"`` (m),
+        ``"<obstacle>_position"`` (3×1, metres, in ``base_link``'s frame; the
+        robot's root frame by default) and ``"<obstacle>_radii"`` (m), and the
+        rows ``‖p_link(q_t) − p_obs‖² ≥ (r_link + r_obs)²``.
         """
         robot = self.get_model(name)
         if not isinstance(robot, RobotModel):
             raise TypeError(f"sphere_collision_avoidance_constraints needs a robot; {name!r} is a task model")
-        link_names = list(link_names) if link_names is not None else robot.link_names
+        if isinstance(obstacle_names, str):
+            obstacle_names = [obstacle_names]
+        link_names = list(link_names) if link_names is not None else list(robot.link_names)
         Q = self.get_robot_states_and_parameters(name)
         n = Q.shape[1]
-        g = []
+        rows = []
         for link in link_names:
             if base_link is None:
                 pos = robot.get_global_link_position_function(link, n=n)
             else:
                 pos = robot.get_link_position_function(link, base_link, n=n)
-            P = pos(Q)
+            P = pos(Q)  # 3×n link positions, metres
             r_link = self._parameter_or_new(f"{link}_radii", 1)
             for obs in obstacle_names:
                 p_obs = self._parameter_or_new(f"{obs}_position", 3)
                 r_obs = self._parameter_or_new(f"{obs}_radii", 1)
                 d2 = cs.sum1((P - cs.repmat(p_obs, 1, n)) ** 2)
-                g.append(cs.vec(d2 - (r_link + r_obs) ** 2))
-        label = f"{name}_sphere_collision_avoidance"
-        k = 1
-        while label in self._constraints:
-            k += 1
-            label = f"{name}_sphere_collision_avoidance_{k}"
-        self.add_geq_inequality_constraint(label, cs.vertcat(*g))
+                rows.append(cs.vec(d2 - (r_link + r_obs) ** 2))
+        if not rows:
+            return
+        label = self._unique_constraint_label(f"{name}_sphere_collision_avoidance")
+        self.add_geq_inequality_constraint(label, cs.vertcat(*rows))
 
     def _parameter_or_new(self, label: str, m: int) -> cs.SX:
         if label in self._parameters:
-            return self._parameters[label]
+            p = self._parameters[label]
+            if p.shape != (m, 1):
+                raise ShapeError(f"parameter {label!r} exists with shape {p.shape}; expected ({m}, 1)")
+            return p
         return self.add_parameter(label, m)
 
     # ---------------------------------------------------------------------- build
 
-    def build(self):
-        """Transcribe into a problem of the right type (see :mod:`optas.optimization`)."""
+    def build(self) -> Optimization:
+        """Transcribe into a problem of the right type (see :mod:`optas.optimization`).
+
+        The problem gets copies of the builder's containers, so adding to the
+        builder afterwards never changes a problem already built.
+        """
         constraints = list(self._constraints.values())
+        is_quadratic = self.is_cost_quadratic()
         cls = problem_type(
-            is_quadratic=self.is_cost_quadratic(),
+            is_quadratic=is_quadratic,
             has_constraints=bool(constraints),
             all_linear=all(c.is_linear for c in constraints),
             has_discrete=self._decision_variables.has_discrete_variables(),
         )
-        return cls(self._decision_variables, self._parameters, self._cost_terms, constraints,
-                   list(self._models), self.is_cost_quadratic())
-
-
-def _column(value, rows: int, what: str) -> np.ndarray:
-    a = np.asarray(cs.DM(value).full() if isinstance(value, (cs.DM,)) else value, dtype=float).flatten()
-    if a.size == 1:
-        a = np.full(rows, float(a[0]))
-    if a.size != rows:
-        raise ShapeError(f"{what}: expected a scalar or {rows} values, got {a.size}")
-    return a
+        return cls(self._decision_variables.copy(), self._parameters.copy(), self._cost_terms.copy(),
+                   constraints, list(self._models), is_quadratic)

@@ -1,16 +1,35 @@
 """The optimisation problem a builder produces, and its seven problem types.
 
-A problem only *describes*: stacked decision variables ``x`` (nx×1) and
-parameters ``p`` (np×1), the cost ``f(x, p)``, simple variable bounds
-``lbx(p) ≤ x ≤ ubx(p)`` and general constraint rows ``lbg(p) ≤ g(x, p) ≤ ubg(p)``
-(linear rows first). An equality is one row with ``lbg = ubg``. Solvers read
-what they need through the lazily built, cached CasADi functions below.
+A problem only *describes*. Its standard form is
+
+* stacked decision variables ``x`` (nx×1) and parameters ``p`` (np×1), each
+  label stacked column-major in insertion order (``decision_variables.vec()``);
+* the cost ``f(x, p)``, the sum of the cost terms;
+* simple variable bounds ``lbx(p) ≤ x ≤ ubx(p)``, gathered from every
+  constraint block whose rows are each one bare decision variable (a variable
+  bounded twice gets the tighter bound; ``lbx = ubx`` fixes it);
+* general rows ``lbg(p) ≤ g(x, p) ≤ ubg(p)``, the ``nlin`` linear rows first,
+  then the nonlinear ones. An equality is one row with ``lbg = ubg``
+  (:attr:`Optimization.is_equality_row`), never two opposite inequalities;
+* for QP backends: the cost as ``xᵀP(p)x + q(p)ᵀx + c(p)`` and the linear rows
+  as ``A(p) x + b(p)`` (:attr:`P`, :attr:`q`, :attr:`A`, :attr:`b`,
+  :meth:`qp_function`);
+* for NLP backends: :meth:`nlp_derivatives` — the gradient of ``f``, the
+  sparse Jacobian of ``g`` and the sparse Hessian of the Lagrangian.
+
+Every CasADi ``Function`` is built on first request and cached, so a solver
+asking twice (or several solvers sharing one problem) pays once. ``build()``
+itself only stacks; differentiation happens when a solver needs it.
+
+The published package's four constraint containers (``lin_eq_constraints``,
+``eq_constraints`` as ``g = 0``; ``lin_ineq_constraints``,
+``ineq_constraints`` as ``g ≥ 0``) are available too, computed on first access.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
 
 import casadi as cs
 import numpy as np
@@ -20,7 +39,11 @@ from .sx_container import SXContainer
 
 @dataclass
 class Constraint:
-    """One labelled constraint block: ``lb(p) ≤ g(x, p) ≤ ub(p)`` (column vectors)."""
+    """One labelled constraint block: ``lb(p) ≤ g(x, p) ≤ ub(p)`` (column vectors of one length).
+
+    ``bound_indexes`` is set when every row of ``g`` is one bare decision
+    variable: the indexes of those variables in the stacked ``x``.
+    """
 
     label: str
     g: cs.SX
@@ -28,10 +51,11 @@ class Constraint:
     ub: cs.SX
     is_equality: bool
     is_linear: bool
-    bound_indexes: Optional[List[int]] = None  # x indexes when every row is one bare variable
+    bound_indexes: Optional[List[int]] = None
 
     @property
     def size(self) -> int:
+        """Number of rows."""
         return self.g.numel()
 
 
@@ -54,61 +78,79 @@ class Violation:
                 f" (violated by {self.amount:.3g})")
 
 
+@dataclass(frozen=True)
+class NLPDerivatives:
+    """Derivative functions of the standard form, for NLP backends (each built once, cached).
+
+    Attributes:
+        grad_f: ``(x, p) → ∇ₓf`` (nx×1, dense).
+        jac_g: ``(x, p) → ∂g/∂x`` (ng×nx, sparse; rows in the order of ``g``).
+        hess_lag: ``(x, p, sigma, lam) → ∇²ₓ(σ f + lamᵀ g)`` (nx×nx, sparse,
+            full symmetric — both triangles stored). Variable bounds do not enter.
+    """
+
+    grad_f: cs.Function
+    jac_g: cs.Function
+    hess_lag: cs.Function
+
+
 class Optimization:
-    """A built problem. See the module docstring for the standard form."""
+    """A built problem. See the module docstring for the standard form.
+
+    Args:
+        decision_variables: label → SX of the decision variables (with discreteness).
+        parameters: label → SX of the parameters.
+        cost_terms: label → scalar SX cost terms (summed).
+        constraints: the constraint blocks, in insertion order.
+        models: the robot and task models of the builder.
+        is_quadratic: True when the cost is at most quadratic in ``x``.
+    """
 
     def __init__(self, decision_variables: SXContainer, parameters: SXContainer, cost_terms: SXContainer,
                  constraints: List[Constraint], models: list, is_quadratic: bool):
         self.decision_variables = decision_variables
         self.parameters = parameters
         self.cost_terms = cost_terms
-        self.constraints = constraints
-        self.models = models
-        self._is_quadratic = is_quadratic
+        self.constraints = list(constraints)
+        self.models = list(models)
+        self._is_quadratic = bool(is_quadratic)
         self.x = decision_variables.vec()
         self.p = parameters.vec()
         self.nx = self.x.numel()
         self.np = self.p.numel()
-        cost = cs.SX(0) if not cost_terms else cs.sum1(cs.vertcat(*cost_terms.values()))
-        self.cost = cost
-        self.f = cs.Function("f", [self.x, self.p], [cost], ["x", "p"], ["f"])
-
-        # Containers in the published layout: equalities "== 0", inequalities "≥ 0".
-        self.lin_eq_constraints = SXContainer()
-        self.lin_ineq_constraints = SXContainer()
-        self.eq_constraints = SXContainer()
-        self.ineq_constraints = SXContainer()
-        for c in constraints:
-            if c.is_equality:
-                target = self.lin_eq_constraints if c.is_linear else self.eq_constraints
-                target[c.label] = c.g - c.lb
-            else:
-                target = self.lin_ineq_constraints if c.is_linear else self.ineq_constraints
-                target[c.label] = _geq_form(c)
-
-        self._split_rows()
+        self.cost = cs.SX(0) if not cost_terms else cs.sum1(cs.vertcat(*cost_terms.values()))
+        self.f = cs.Function("f", [self.x, self.p], [self.cost], ["x", "p"], ["f"])
         self._cache: Dict[str, object] = {}
+        self._split_rows()
 
     # --------------------------------------------------------------- standard form
 
     def _split_rows(self) -> None:
-        """Separate bare-variable rows (→ x bounds) from general rows (linear first)."""
-        lbx = [cs.SX(-np.inf)] * self.nx
-        ubx = [cs.SX(np.inf)] * self.nx
-        self.bounded = np.zeros(self.nx, dtype=bool)
+        """Separate bare-variable blocks (→ x bounds) from general rows (linear first).
+
+        Numeric bounds are merged with NumPy (``maximum.at``/``minimum.at``);
+        only parameter-dependent entries become ``fmax``/``fmin`` expressions,
+        so this is linear in the number of rows with a small constant.
+        """
+        nx = self.nx
+        lo = np.full(nx, -np.inf)
+        up = np.full(nx, np.inf)
+        sym_lo: Dict[int, List[cs.SX]] = {}
+        sym_up: Dict[int, List[cs.SX]] = {}
+        self.bounded = np.zeros(nx, dtype=bool)
         lin, nonlin = [], []
         for c in self.constraints:
             if c.bound_indexes is not None:
-                for row, i in enumerate(c.bound_indexes):
-                    lbx[i] = _tighter(lbx[i], c.lb[row], cs.fmax)
-                    ubx[i] = _tighter(ubx[i], c.ub[row], cs.fmin)
-                    self.bounded[i] = True
+                idx = np.asarray(c.bound_indexes, dtype=int)
+                self.bounded[idx] = True
+                _merge_bounds(lo, sym_lo, idx, c.lb, np.maximum)
+                _merge_bounds(up, sym_up, idx, c.ub, np.minimum)
             elif c.is_linear:
                 lin.append(c)
             else:
                 nonlin.append(c)
-        self.lbx = cs.vertcat(*lbx) if self.nx else cs.SX(0, 1)
-        self.ubx = cs.vertcat(*ubx) if self.nx else cs.SX(0, 1)
+        self.lbx = _bounds_vector(lo, sym_lo, cs.fmax)
+        self.ubx = _bounds_vector(up, sym_up, cs.fmin)
         self.linear_rows = lin
         self.nonlinear_rows = nonlin
         rows = lin + nonlin
@@ -142,6 +184,39 @@ class Optimization:
         """True when every constraint is linear in ``x``."""
         return not self.nonlinear_rows
 
+    # ------------------------------------------- the published constraint layout
+
+    def _published_layout(self) -> Tuple[SXContainer, SXContainer, SXContainer, SXContainer]:
+        def make():
+            lin_eq, lin_ineq, eq, ineq = SXContainer(), SXContainer(), SXContainer(), SXContainer()
+            for c in self.constraints:
+                if c.is_equality:
+                    (lin_eq if c.is_linear else eq)[c.label] = c.g - c.lb
+                else:
+                    (lin_ineq if c.is_linear else ineq)[c.label] = _geq_form(c)
+            return lin_eq, lin_ineq, eq, ineq
+        return self._cached("published_layout", make)
+
+    @property
+    def lin_eq_constraints(self) -> SXContainer:
+        """Linear equality blocks as ``g(x, p) − b(p) = 0``, by label."""
+        return self._published_layout()[0]
+
+    @property
+    def lin_ineq_constraints(self) -> SXContainer:
+        """Linear inequality blocks as rows ``≥ 0`` (``g − lb`` and ``ub − g`` for the finite sides), by label."""
+        return self._published_layout()[1]
+
+    @property
+    def eq_constraints(self) -> SXContainer:
+        """Nonlinear equality blocks as ``g(x, p) − b(p) = 0``, by label."""
+        return self._published_layout()[2]
+
+    @property
+    def ineq_constraints(self) -> SXContainer:
+        """Nonlinear inequality blocks as rows ``≥ 0``, by label."""
+        return self._published_layout()[3]
+
     # ------------------------------------------------------------ cached functions
 
     def _cached(self, key: str, make):
@@ -158,28 +233,53 @@ class Optimization:
         """``(x, p) → g``, the general constraint rows."""
         return self._cached("g", lambda: cs.Function("g", [self.x, self.p], [self.g], ["x", "p"], ["g"]))
 
-    def quadratic_cost_terms(self):
-        """SX ``(P, q, c)`` with ``f = xᵀPx + qᵀx + c`` (P symmetric; a quadratic cost only)."""
+    def grad_f_function(self) -> cs.Function:
+        """``(x, p) → ∇ₓf`` (nx×1)."""
+        return self._cached("grad_f", lambda: cs.Function(
+            "grad_f", [self.x, self.p], [cs.densify(cs.gradient(self.cost, self.x))], ["x", "p"], ["grad_f"]))
+
+    def jac_g_function(self) -> cs.Function:
+        """``(x, p) → ∂g/∂x`` (ng×nx, sparse)."""
+        return self._cached("jac_g", lambda: cs.Function(
+            "jac_g", [self.x, self.p], [cs.jacobian(self.g, self.x)], ["x", "p"], ["jac_g"]))
+
+    def hess_lag_function(self) -> cs.Function:
+        """``(x, p, sigma, lam) → ∇²ₓ(σ f + lamᵀg)`` (nx×nx, sparse, full symmetric)."""
+        def make():
+            sigma = cs.SX.sym("sigma")
+            lam = cs.SX.sym("lam", self.ng)
+            lag = sigma * self.cost + (cs.dot(lam, self.g) if self.ng else 0)
+            H, _ = cs.hessian(lag, self.x)
+            return cs.Function("hess_lag", [self.x, self.p, sigma, lam], [H],
+                               ["x", "p", "sigma", "lam"], ["hess_lag"])
+        return self._cached("hess_lag", make)
+
+    def nlp_derivatives(self) -> NLPDerivatives:
+        """The gradient of ``f``, the sparse Jacobian of ``g`` and the sparse Hessian of the Lagrangian."""
+        return NLPDerivatives(self.grad_f_function(), self.jac_g_function(), self.hess_lag_function())
+
+    def quadratic_cost_terms(self) -> Tuple[cs.SX, cs.SX, cs.SX]:
+        """SX ``(P, q, c)`` with ``f = xᵀPx + qᵀx + c`` (P symmetric, sparse; exact for a quadratic cost only)."""
         def make():
             H, grad = cs.hessian(self.cost, self.x)
             x0 = cs.DM.zeros(self.nx)
-            q = cs.substitute(grad, self.x, x0)
+            q = cs.densify(cs.substitute(grad, self.x, x0))
             c = cs.substitute(self.cost, self.x, x0)
             return 0.5 * H, q, c
         return self._cached("quadratic_cost_terms", make)
 
-    def linear_constraint_terms(self):
-        """SX ``(A, b)`` with linear rows ``g_lin = A x + b`` (the first ``nlin`` rows of ``g``)."""
+    def linear_constraint_terms(self) -> Tuple[cs.SX, cs.SX]:
+        """SX ``(A, b)`` with linear rows ``g_lin = A x + b`` (the first ``nlin`` rows of ``g``; A sparse)."""
         def make():
-            glin = self.g[: self.nlin]
+            glin = self.g[: self.nlin] if self.nlin else cs.SX(0, 1)
             A = cs.jacobian(glin, self.x)
-            b = cs.substitute(glin, self.x, cs.DM.zeros(self.nx))
+            b = cs.densify(cs.substitute(glin, self.x, cs.DM.zeros(self.nx)))
             return A, b
         return self._cached("linear_constraint_terms", make)
 
     @property
     def P(self) -> cs.Function:
-        """``p → P`` of the quadratic cost ``xᵀPx + qᵀx + c``."""
+        """``p → P`` of the quadratic cost ``xᵀPx + qᵀx + c`` (sparse, symmetric)."""
         return self._cached("P", lambda: cs.Function("P", [self.p], [self.quadratic_cost_terms()[0]], ["p"], ["P"]))
 
     @property
@@ -189,7 +289,7 @@ class Optimization:
 
     @property
     def A(self) -> cs.Function:
-        """``p → A`` of the linear constraint rows ``A x + b``."""
+        """``p → A`` of the linear constraint rows ``A x + b`` (sparse)."""
         return self._cached("A", lambda: cs.Function("A", [self.p], [self.linear_constraint_terms()[0]], ["p"], ["A"]))
 
     @property
@@ -243,21 +343,57 @@ class Optimization:
             "cost_terms", [self.x, self.p], list(self.cost_terms.values()) or [cs.SX(0)]))
 
 
+# ------------------------------------------------------------------ helpers
+
+def _infinite_rows(v: cs.SX, sign: float) -> np.ndarray:
+    """Mask of the rows of ``v`` that are the constant ``sign·∞`` (no bound on that side)."""
+    if v.is_constant():
+        return np.asarray(cs.evalf(v)).ravel() == sign * np.inf
+    # Parameter-dependent bounds: only their constant entries can be infinite.
+    return np.array([e.is_constant() and float(e) == sign * np.inf for e in cs.vertsplit(cs.densify(v))],
+                    dtype=bool)
+
+
 def _geq_form(c: Constraint) -> cs.SX:
+    """Rows ``g − lb ≥ 0`` (finite lower bounds) then ``ub − g ≥ 0`` (finite upper bounds)."""
+    lo_rows = np.flatnonzero(~_infinite_rows(c.lb, -1.0)).tolist()
+    up_rows = np.flatnonzero(~_infinite_rows(c.ub, +1.0)).tolist()
     parts = []
-    for row in range(c.size):
-        lb, ub = c.lb[row], c.ub[row]
-        if not (lb.is_constant() and float(lb) == -np.inf):
-            parts.append(c.g[row] - lb)
-        if not (ub.is_constant() and float(ub) == np.inf):
-            parts.append(ub - c.g[row])
+    if lo_rows:
+        parts.append(c.g[lo_rows] - c.lb[lo_rows])
+    if up_rows:
+        parts.append(c.ub[up_rows] - c.g[up_rows])
     return cs.vertcat(*parts) if parts else cs.SX(0, 1)
 
 
-def _tighter(current: cs.SX, new: cs.SX, op) -> cs.SX:
-    if current.is_constant() and abs(float(current)) == np.inf:
-        return new
-    return op(current, new)
+def _merge_bounds(num: np.ndarray, sym: Dict[int, List[cs.SX]], idx: np.ndarray, bound: cs.SX, op) -> None:
+    """Tighten ``num[idx]`` with the numeric entries of ``bound``; collect its symbolic entries in ``sym``."""
+    if bound.is_constant():
+        op.at(num, idx, np.asarray(cs.evalf(bound)).ravel())
+        return
+    entries = cs.vertsplit(cs.densify(bound))
+    for i, e in zip(idx.tolist(), entries):
+        if e.is_constant():
+            num[i] = op(num[i], float(e))
+        else:
+            sym.setdefault(i, []).append(e)
+
+
+def _bounds_vector(num: np.ndarray, sym: Dict[int, List[cs.SX]], op) -> cs.SX:
+    """Column of bounds: numeric entries, replaced by ``op`` (fmax/fmin) of the symbolic ones where present."""
+    out = cs.SX(cs.DM(num))
+    if sym:
+        keys = sorted(sym)
+        values = []
+        for i in keys:
+            e = sym[i][0]
+            for other in sym[i][1:]:
+                e = op(e, other)
+            if np.isfinite(num[i]):
+                e = op(e, float(num[i]))
+            values.append(e)
+        out[keys] = cs.vertcat(*values)
+    return out
 
 
 class QuadraticCostUnconstrained(Optimization):
@@ -300,7 +436,7 @@ PROBLEM_TYPES = (
 
 
 def problem_type(is_quadratic: bool, has_constraints: bool, all_linear: bool, has_discrete: bool) -> type:
-    """The problem class for a cost/constraint structure."""
+    """The problem class for a cost/constraint structure (any integer variable → mixed integer)."""
     if has_discrete:
         return MixedIntegerNonlinearCostNonlinearConstrained
     if is_quadratic:
