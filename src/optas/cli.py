@@ -1,4 +1,4 @@
-"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT.urdf``."""
+"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT.urdf``, ``optas view ROBOT.urdf``."""
 
 from __future__ import annotations
 
@@ -68,7 +68,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     demo.add_argument("--list", action="store_true", help="list the demos")
     info = sub.add_parser("info", help="describe a robot (URDF file)")
     info.add_argument("urdf")
+    from .visualize.cli import add_view_arguments  # light: no VTK/viser until the view runs
+
+    add_view_arguments(sub.add_parser("view", help="serve a 3-D browser view of a robot and a plan"))
     args, rest = parser.parse_known_args(argv)
+    if args.command == "view":
+        from .visualize.cli import cli_view
+
+        return cli_view(args)
     if args.command == "info":
         return _info(args.urdf)
     if args.list:

@@ -1,0 +1,97 @@
+"""One call to look at a plan: a PNG from the VTK view and, optionally, the browser view."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from .plan import Plan, load_plan, make_plan
+
+
+def _scene_camera(robot, Q: np.ndarray, obstacles: np.ndarray, paths):
+    """A camera (position, focal point) that frames the robot over the plan and the scene."""
+    from .urdf_visuals import link_poser
+
+    poser = link_poser(robot, robot.link_names)
+    idx = np.unique(np.linspace(0, Q.shape[1] - 1, min(Q.shape[1], 8)).astype(int))
+    pts = [T[:3, 3] for i in idx for T in poser(Q[:, i]).values()]
+    pts += [o[:3] + s * o[3] for o in obstacles for s in (-1, 1)]
+    pts += [p for P in paths.values() for p in P.T]
+    pts = np.array(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 0.4)
+    return centre + size * np.array([1.3, 1.1, 0.8]), centre
+
+
+def render_plan(robot, plan: Plan, png: str = "plan.png", window_size: Sequence[int] = (1280, 720),
+                ghosts: int = 5, trace_link: Optional[str] = None, background_color=(1.0, 1.0, 1.0)) -> str:
+    """Render ``plan`` for ``robot`` to ``png``: faded robots along the plan, the final
+    configuration solid, obstacles, target paths and a floor grid. Returns the path."""
+    from .vtk_view import Visualizer
+
+    Q = plan.Q_for(robot)
+    position, focal = _scene_camera(robot, Q, plan.obstacles, plan.paths)
+    vis = Visualizer(window_size=window_size, background_color=background_color, camera_position=position,
+                     camera_focal_point=focal, offscreen=True)
+    vis.grid_floor(num_cells=4, stride=0.5, rgb=(0.55, 0.55, 0.55), linewidth=2.0, inner_rgb=(0.8, 0.8, 0.8))
+    n = Q.shape[1]
+    idx = np.unique(np.linspace(0, n - 1, max(2, min(ghosts, n))).astype(int)) if n > 1 else np.array([0])
+    alphas = np.linspace(0.15, 0.45, len(idx))
+    for i, a in zip(idx[:-1], alphas[:-1]):
+        vis.robot(robot, Q[:, i], alpha=float(a))
+    vis.robot(robot, Q[:, idx[-1]], alpha=1.0)
+    for x, y, z, r in plan.obstacles:
+        vis.sphere(float(r), [x, y, z], rgb=(0.9, 0.15, 0.15), alpha=0.5, theta_resolution=32, phi_resolution=32)
+    colours = [(0.1, 0.75, 0.25), (0.15, 0.45, 1.0), (1.0, 0.65, 0.0)]
+    for k, P in enumerate(plan.paths.values()):
+        vis.polyline(P, colours[k % len(colours)], 1.0, 4.0)
+    if trace_link is not None:
+        from .urdf_visuals import check_links, link_poser
+
+        check_links(robot, [trace_link], "trace_link link")
+        poser = link_poser(robot, [trace_link])
+        vis.polyline(np.column_stack([poser(Q[:, i])[trace_link][:3, 3] for i in range(n)]), (0.9, 0.7, 0.0), 1.0, 3.0)
+    return vis.save(png)
+
+
+def show_plan(robot, Q=None, t=None, obstacles=None, paths=None, png: Optional[str] = "plan.png",
+              browser: bool = False, port: int = 8080, plan: Union[None, str, Plan] = None,
+              trace_link: Optional[str] = None, save: Optional[str] = None, block: bool = True):
+    """Look at a solved trajectory: save a rendered PNG and, with ``browser=True``, serve the
+    interactive browser view (blocks until Ctrl-C unless ``block=False``).
+
+    Args:
+        robot: a :class:`~optas.models.RobotModel` (or a URDF path).
+        Q: ``ndof×N`` joint positions (list, NumPy, ``casadi.DM``); or give ``plan``.
+        t: ``N`` times (s); default evenly spaced over 5 s.
+        obstacles: spheres, e.g. ``[([x, y, z], r), ...]`` or a ``K×4`` array (m).
+        paths: target paths ``{name: 3×M}`` (m).
+        png: output image (``None`` renders nothing).
+        browser: also serve the browser view on ``http://127.0.0.1:port/``.
+        save: also write the plan to this ``.npz``/``.json`` file (for ``optas view``).
+    Returns:
+        The PNG path, or ``(png, ViewServer)`` when ``browser`` and not ``block``.
+    """
+    from .browser import _load_robot
+
+    robot = _load_robot(robot)
+    if isinstance(plan, str):
+        plan = load_plan(plan)
+    if plan is None:
+        if Q is None:
+            raise ValueError("show_plan needs Q (ndof×N) or plan=")
+        plan = make_plan(robot, Q, t, obstacles=obstacles, paths=paths)
+    if save:
+        from .plan import write_plan
+
+        write_plan(save, plan)
+    out = render_plan(robot, plan, png, trace_link=trace_link) if png else None
+    if browser:
+        from .browser import serve
+
+        view = serve(robot, plan=plan, port=port, block=block, trace_link=trace_link)
+        if not block:
+            return out, view
+    return out

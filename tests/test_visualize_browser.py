@@ -1,0 +1,78 @@
+"""The browser view: served on 127.0.0.1, loaded by headless Chromium, robot visible in a screenshot.
+
+Needs Debian's ``chromium`` (scripts/system-deps.sh installs it); missing, the test fails.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import tempfile
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import optas
+
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    # WebGL in software: opt in explicitly (the silent fallback is deprecated in Chromium).
+    "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+]
+
+
+def chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    pytest.fail("headless Chromium is missing: run `bash scripts/system-deps.sh` (Debian package chromium)")
+
+
+def screenshot(url: str, out: Path, size=(900, 650)) -> np.ndarray:
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as profile:
+        cmd = [chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+               f"--window-size={size[0]},{size[1]}", "--virtual-time-budget=6000", url]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    assert out.is_file(), f"Chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-2000:]}"
+    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+
+def orange_pixels(img: np.ndarray) -> int:
+    """Pixels of the KUKA's URDF 'Orange' material (1.0, 0.42, 0.04), shaded."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((r > 150) & (g > 0.25 * r) & (g < 0.75 * r) & (b < 0.45 * g)).sum())
+
+
+def test_browser_view_shows_the_robot_and_plan(tmp_path):
+    import pybullet_data
+
+    urdf = str(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf")
+    robot = optas.RobotModel(urdf_filename=urdf)
+    Q = np.column_stack([np.deg2rad([0, 30, 0, -60, 0, 45, 0]), np.deg2rad([90, 60, 0, -30, 0, 60, 0])])
+    plan_file = optas.visualize.save_plan(str(tmp_path / "plan.json"), robot, Q, [0.0, 2.0],
+                                          obstacles=[([0.5, 0.3, 0.6], 0.1)],
+                                          paths={"target": [[0.5, 0.5], [-0.3, 0.3], [0.8, 0.8]]})
+
+    with pytest.raises(ValueError, match="loopback"):
+        optas.visualize.serve(robot, host="0.0.0.0", block=False)
+
+    view = optas.visualize.serve(urdf, plan=plan_file, port=0, block=False, autoplay=False)
+    try:
+        assert view.url.startswith("http://127.0.0.1:")
+        html = urllib.request.urlopen(view.url, timeout=10).read().decode("utf-8", "replace")
+        assert "<script" in html and "https://" not in html  # self-contained page: nothing from the internet
+        view.set_time(1.0)  # the plan is playable: halfway through
+        img = screenshot(view.url, tmp_path / "view.png")
+    finally:
+        view.stop()
+    scene = img.copy()
+    scene[:200, :330] = 255  # blank viser's (orange-striped) "software WebGL" notice, top left
+    assert orange_pixels(scene) > 300, "the robot's orange links are not on the page"
+    # Background (light) dominates, the scene is not blank.
+    assert (np.abs(img - img[5, 5]).sum(axis=2) > 40).mean() > 0.03
