@@ -382,3 +382,30 @@ def test_built_problem_is_unaffected_by_later_additions():
     b.add_leq_inequality_constraint("later_c", x[0], 1)
     assert opt.nx == 2 and list(opt.decision_variables) == ["x"] and not opt.constraints
     assert b.build().nx == 5
+
+
+def test_a_variable_bounded_twice_gets_the_tighter_bounds():
+    b = optas.OptimizationBuilder(1)
+    x = b.add_decision_variables("x", 3)
+    p = b.add_parameter("p")
+    b.add_bound_inequality_constraint("wide", -2.0, x, 2.0)
+    b.add_geq_inequality_constraint("sym", x[1:], p)  # parameter lower bound on x1, x2
+    b.add_leq_inequality_constraint("num", x[[0, 0, 2]], cs.DM([1.0, 0.5, 3.0]))  # x0 twice
+    opt = b.build()
+    assert opt.ng == 0
+    for pv in (-5.0, 1.0):
+        lbx, ubx, _, _ = (v.ravel() for v in _f(opt.bounds_function(), [pv]))
+        np.testing.assert_allclose(lbx, [-2.0, max(-2.0, pv), max(-2.0, pv)])
+        np.testing.assert_allclose(ubx, [0.5, 2.0, 2.0])
+
+
+def test_euler_integration_with_derivs_align():
+    T = 4
+    b = optas.OptimizationBuilder(T, tasks=optas.TaskModel("pm", 1, time_derivs=[0, 1]), derivs_align=True)
+    b.integrate_model_states("pm", 1, 0.5)
+    (c,) = b.build().constraints
+    assert c.size == T - 1  # the last velocity column is not used by any step
+    y, dy = RNG.normal(size=T), RNG.normal(size=T)
+    res = np.asarray(cs.Function("r", [b.get_model_states("pm"), b.get_model_states("pm", 1)],
+                                 [c.g - c.lb])(y, dy).full()).ravel()
+    np.testing.assert_allclose(res, y[1:] - y[:-1] - 0.5 * dy[:-1], atol=1e-12)
