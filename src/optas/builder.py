@@ -382,7 +382,12 @@ class OptimizationBuilder:
         """Add ``lhs ≤ rhs`` elementwise (``rhs`` defaults to 0)."""
         lhs, rhs, lx, rx = self._sides(name, lhs, rhs)
         if lx and not rx:
-            self._add_constraint(name, lhs, -np.inf, rhs, False, lx)
+            square = _square_of_linear(lhs, rhs, lx)
+            if square is not None:  # e² ≤ c with e linear ⇔ -√c ≤ e ≤ √c: a linear constraint
+                e, root = square
+                self._add_constraint(name, e, -root, root, False, lx)
+            else:
+                self._add_constraint(name, lhs, -np.inf, rhs, False, lx)
         elif rx and not lx:
             self._add_constraint(name, rhs, lhs, np.inf, False, rx)
         else:
@@ -574,3 +579,25 @@ class OptimizationBuilder:
         )
         return cls(self._decision_variables.copy(), self._parameters.copy(), self._cost_terms.copy(),
                    constraints, list(self._models), is_quadratic)
+
+
+def _square_of_linear(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX]):
+    """``(e, √c)`` when every entry of ``lhs`` is ``e_i²`` with ``e_i`` linear in ``xs`` and ``rhs`` a constant ≥ 0.
+
+    ``e² ≤ c`` and ``|e| ≤ √c`` have the same feasible set, but the second is
+    linear, which turns e.g. a differential-IK problem written with squared
+    tolerances into a QP that a QP solver takes in microseconds.
+    """
+    if not rhs.is_constant():
+        return None
+    c = np.asarray(cs.DM(rhs).full(), dtype=float).ravel(order="F")
+    if np.any(c < 0) or not np.all(np.isfinite(c)):
+        return None
+    entries = cs.vertsplit(cs.vec(lhs))
+    if not all(e.is_op(cs.OP_SQ) for e in entries):
+        return None
+    e = cs.vertcat(*(entry.dep(0) for entry in entries))
+    unique = list({x.element_hash(): x for x in xs}.values())
+    if not cs.is_linear(e, cs.vertcat(*unique)):
+        return None
+    return e, cs.SX(cs.DM(np.sqrt(c)))
