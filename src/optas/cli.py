@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import List, Optional
+from typing import Callable, Dict, List, Optional, Tuple
 
 
 def _info(path: str) -> int:
@@ -56,7 +56,31 @@ def _kinematics_demo() -> int:
     return 0
 
 
-DEMOS = {"kinematics": ("forward kinematics and Jacobian of the KUKA iiwa", _kinematics_demo)}
+def _example_demo(name: str) -> Callable[[List[str]], int]:
+    def run(argv: List[str]) -> int:
+        import importlib
+
+        return importlib.import_module(f".examples.{name}", __package__).main(argv)
+
+    return run
+
+
+def _demos() -> Dict[str, Tuple[str, Callable[[List[str]], int]]]:
+    from .examples import EXAMPLES
+
+    demos = {name: (text, _example_demo(name)) for name, text in EXAMPLES.items()}
+    demos["kinematics"] = ("forward kinematics and Jacobian of the KUKA iiwa", lambda argv: _kinematics_demo())
+    return demos
+
+
+def _default_demo(argv: List[str]) -> int:
+    """Experiment 2, kept to about a minute: the slow IPOPT + manipulability run is left to ``optas demo experiment2``."""
+    from .examples import experiment2
+
+    if not any(a.startswith("--manip-solvers") for a in argv):
+        fast = [s for s in ("slsqp", "ipopt") if s in experiment2.solver_factories()][:1]
+        argv = ["--manip-solvers", ",".join(fast)] + list(argv)
+    return experiment2.main(argv)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -64,30 +88,56 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="optas", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run an example")
-    demo.add_argument("name", nargs="?", default="kinematics")
+    demo.add_argument("name", nargs="?", default=None,
+                      help="an example (default: the paper's experiment 2, figure-of-eight tracking); "
+                           "further flags such as --quick, --out DIR, --gui go to the example")
     demo.add_argument("--list", action="store_true", help="list the demos")
     info = sub.add_parser("info", help="describe a robot (URDF file)")
     info.add_argument("urdf")
     from .visualize.cli import add_view_arguments  # light: no VTK/viser until the view runs
 
     add_view_arguments(sub.add_parser("view", help="serve a 3-D browser view of a robot and a plan"))
-    args, rest = parser.parse_known_args(argv)
+    sub.add_parser("ros-demo", add_help=False, help="figure-of-eight IK controller on ROS with a PyBullet arm")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["demo"]:
+        # Everything after the demo name (or after ``demo`` when no name is given) goes to the example,
+        # so ``optas demo --out DIR`` runs the default demo with ``--out DIR``.
+        tail = argv[1:]
+        named = bool(tail) and not tail[0].startswith("-")
+        head = argv[:2] if named else argv[:1]
+        rest = tail[1:] if named else tail
+        if "--list" in rest:
+            head, rest = head + ["--list"], [a for a in rest if a != "--list"]
+        if rest[:1] in (["-h"], ["--help"]) and not named:
+            head, rest = head + rest[:1], rest[1:]
+        args = parser.parse_args(head)
+    else:
+        args, rest = parser.parse_known_args(argv)
+    if args.command == "ros-demo":
+        from .ros.demo import main as ros_demo
+
+        return ros_demo(rest)
     if args.command == "view":
         from .visualize.cli import cli_view
 
         return cli_view(args)
     if args.command == "info":
         return _info(args.urdf)
+    demos = _demos()
     if args.list:
-        for name, (text, _) in DEMOS.items():
-            print(f"{name:<20} {text}")
+        from .examples import DEFAULT
+
+        for name, (text, _) in demos.items():
+            print(f"{name:<20} {text}{'  [default]' if name == DEFAULT else ''}")
         return 0
-    if args.name not in DEMOS:
+    if args.name is None:
+        return _default_demo(rest)
+    if args.name not in demos:
         from .exceptions import closest_names
 
-        print(f"unknown demo {args.name!r}; closest: {closest_names(args.name, DEMOS)}", file=sys.stderr)
+        print(f"unknown demo {args.name!r}; closest: {closest_names(args.name, demos)}", file=sys.stderr)
         return 2
-    return DEMOS[args.name][1]()
+    return demos[args.name][1](rest)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,243 @@
+"""Helpers shared by the examples: command-line flags, output folders, progress, robots, PyBullet.
+
+Every example module has ``run(quick=False, out=None, gui=False) -> dict`` (the
+metrics the tests check) and ``main(argv=None) -> int``. Nothing here is needed
+to use optas; it only keeps the examples short.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+#: The project checkout (``src/optas/examples/_common.py`` → three levels up).
+PROJECT_ROOT = Path(__file__).resolve().parents[3]
+
+KUKA_Q0_DEG = [0.0, 30.0, 0.0, -90.0, 0.0, -30.0, 0.0]
+
+
+def kuka_lwr() -> Tuple[str, str]:
+    """``(urdf path, end-effector link)`` of the paper's KUKA LWR.
+
+    Looks at ``$OPTAS_KUKA_URDF``, then ``../shared/robots/kuka_lwr.urdf`` beside
+    the project root. Where neither exists (a fresh clone elsewhere) it falls
+    back to pybullet_data's KUKA iiwa, a 7-DoF arm of the same layout, and says so.
+    """
+    env = os.environ.get("OPTAS_KUKA_URDF")
+    if env:
+        return env, os.environ.get("OPTAS_KUKA_EE", "end_effector_ball")
+    path = PROJECT_ROOT.parent / "shared" / "robots" / "kuka_lwr.urdf"
+    if path.is_file():
+        return str(path), "end_effector_ball"
+    import pybullet_data
+
+    print(f"note: {path} not found; using pybullet_data's KUKA iiwa instead", file=sys.stderr)
+    return os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"), "lbr_iiwa_link_7"
+
+
+def parse_args(argv: Optional[Sequence[str]], description: str) -> argparse.Namespace:
+    """The flags every example takes: ``--quick``, ``--out DIR``, ``--gui``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--quick", action="store_true", help="shorter run (used by the test suite)")
+    parser.add_argument("--out", default=None, help="folder for plots (default: out/<example>/)")
+    parser.add_argument("--gui", action="store_true", help="open PyBullet and matplotlib windows")
+    return parser.parse_args(argv)
+
+
+def output_dir(name: str, out: Optional[str]) -> Path:
+    """``out`` or ``./out/<name>/``, created."""
+    path = Path(out) if out else Path.cwd() / "out" / name
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def pyplot(gui: bool = False):
+    """matplotlib.pyplot, off-screen (Agg) unless ``gui``."""
+    import matplotlib
+
+    if not gui:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path: Path, gui: bool = False) -> str:
+    """Write ``fig`` to ``path`` (PNG); show it too with ``gui``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    if gui:
+        import matplotlib.pyplot as plt
+
+        plt.show()
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return str(path)
+
+
+class Progress:
+    """A one-line progress counter on stderr for long loops (silent when not a terminal)."""
+
+    def __init__(self, label: str, total: int, every: int = 50):
+        self.label, self.total, self.every = label, total, max(1, every)
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, k: int) -> None:
+        if k % self.every == 0 or k == self.total:
+            elapsed = time.perf_counter() - self.t0
+            line = f"{self.label}: {k}/{self.total} ({elapsed:.1f} s)"
+            if self.tty:
+                sys.stderr.write("\r" + line + ("\n" if k == self.total else ""))
+            elif k == self.total:
+                sys.stderr.write(line + "\n")
+            sys.stderr.flush()
+
+
+def ipopt_quiet(**extra) -> dict:
+    """IPOPT options without console output."""
+    opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
+    opts.update(extra)
+    return opts
+
+
+def sqp_quiet(**extra) -> dict:
+    """CasADi sqpmethod options (QP subproblems by qrqp) without console output."""
+    opts = {"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+            "print_iteration": False, "print_header": False, "print_status": False, "print_time": False,
+            "error_on_fail": False}
+    opts.update(extra)
+    return opts
+
+
+def qp_solver(problem):
+    """A set-up QP solver: ``optas.OSQPSolver`` (quiet), or CasADi's osqp plugin where that class is absent."""
+    import optas
+
+    try:
+        return optas.OSQPSolver(problem).setup(settings={"polishing": False})  # polishing only prints here
+    except (AttributeError, ImportError):
+        return optas.CasADiSolver(problem).setup("osqp", {"osqp": {"verbose": False}, "error_on_fail": False})
+
+
+# ---------------------------------------------------------------- PyBullet
+
+
+def pybullet_urdf(path: str) -> str:
+    """A copy of ``path`` PyBullet can load: visual/collision meshes it cannot find are dropped."""
+    tree = ET.parse(path)
+    base = Path(path).resolve().parent
+    for link in tree.getroot().iter("link"):
+        for tag in ("visual", "collision"):
+            for element in list(link.findall(tag)):
+                mesh = element.find("geometry/mesh")
+                if mesh is not None and not (base / mesh.get("filename", "")).is_file():
+                    link.remove(element)
+    handle = tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False)
+    tree.write(handle.name)
+    handle.close()
+    return handle.name
+
+
+class Sim:
+    """A PyBullet world (DIRECT unless ``gui``) with one fixed-base robot, joints matched by name."""
+
+    def __init__(self, urdf: str, joint_names: List[str], gui: bool = False, base_position=(0, 0, 0),
+                 gravity: float = -9.81, dt: float = 1.0 / 240.0):
+        import pybullet as pb
+
+        self.pb = pb
+        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        pb.setGravity(0, 0, gravity, physicsClientId=self.client)
+        pb.setTimeStep(dt, physicsClientId=self.client)
+        self.dt = dt
+        self._tmp = pybullet_urdf(urdf)
+        self.body = pb.loadURDF(self._tmp, basePosition=list(base_position), useFixedBase=True,
+                                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client)
+        index = {pb.getJointInfo(self.body, i, physicsClientId=self.client)[1].decode(): i
+                 for i in range(pb.getNumJoints(self.body, physicsClientId=self.client))}
+        self.links = {pb.getJointInfo(self.body, i, physicsClientId=self.client)[12].decode(): i
+                      for i in index.values()}
+        self.joints = [index[n] for n in joint_names]
+
+    def reset(self, q) -> None:
+        """Teleport the joints to ``q`` (rad), velocities zero."""
+        for j, v in zip(self.joints, np.asarray(q, dtype=float).flatten()):
+            self.pb.resetJointState(self.body, j, float(v), 0.0, physicsClientId=self.client)
+
+    def q(self) -> np.ndarray:
+        """Joint positions (rad)."""
+        return np.array([s[0] for s in self.pb.getJointStates(self.body, self.joints, physicsClientId=self.client)])
+
+    def qd(self) -> np.ndarray:
+        """Joint velocities (rad/s)."""
+        return np.array([s[1] for s in self.pb.getJointStates(self.body, self.joints, physicsClientId=self.client)])
+
+    def link_position(self, link: str) -> np.ndarray:
+        """World position (m) of ``link``'s frame as PyBullet computes it."""
+        state = self.pb.getLinkState(self.body, self.links[link], computeForwardKinematics=True,
+                                     physicsClientId=self.client)
+        return np.array(state[4])
+
+    def position_control(self, q, qd=None, gain: float = 0.3) -> None:
+        """Command joint positions (rad), and velocities (rad/s) when given, to PyBullet's PD controller."""
+        n = len(self.joints)
+        qd = np.zeros(n) if qd is None else np.asarray(qd, dtype=float).flatten()
+        self.pb.setJointMotorControlArray(self.body, self.joints, self.pb.POSITION_CONTROL,
+                                          targetPositions=np.asarray(q, dtype=float).flatten().tolist(),
+                                          targetVelocities=qd.tolist(), positionGains=[gain] * n,
+                                          velocityGains=[1.0] * n, physicsClientId=self.client)
+
+    def torque_mode(self) -> None:
+        """Release the default velocity motors so that commanded torques act alone."""
+        self.pb.setJointMotorControlArray(self.body, self.joints, self.pb.VELOCITY_CONTROL,
+                                          forces=[0.0] * len(self.joints), physicsClientId=self.client)
+
+    def apply_torques(self, tau) -> None:
+        """Command joint torques (N m)."""
+        self.pb.setJointMotorControlArray(self.body, self.joints, self.pb.TORQUE_CONTROL,
+                                          forces=np.asarray(tau, dtype=float).flatten().tolist(),
+                                          physicsClientId=self.client)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps."""
+        for _ in range(n):
+            self.pb.stepSimulation(physicsClientId=self.client)
+
+    def close(self) -> None:
+        """Disconnect and remove the temporary URDF."""
+        self.pb.disconnect(self.client)
+        try:
+            os.unlink(self._tmp)
+        except OSError:
+            pass
+
+
+def report(name: str, metrics: Dict[str, object], files: Sequence[str] = ()) -> None:
+    """Print an example's metrics and the files it wrote."""
+    print(f"[{name}]")
+    for key, value in metrics.items():
+        if key.startswith("_") or key == "files":
+            continue
+        if isinstance(value, float):
+            value = f"{value:.6g}"
+        print(f"  {key}: {value}")
+    for f in files:
+        print(f"  wrote {f}")
+
+
+def example_main(name: str, run: Callable[..., dict], argv: Optional[Sequence[str]], description: str) -> int:
+    """Parse the common flags, call ``run`` and print its metrics; return 0."""
+    args = parse_args(argv, description)
+    metrics = run(quick=args.quick, out=args.out, gui=args.gui)
+    report(name, metrics, metrics.get("files", ()))
+    return 0

@@ -1,0 +1,148 @@
+"""Every example and both paper experiments run (shortened with quick=True) and produce good results.
+
+Results are checked against independent references: PyBullet's forward
+kinematics and inverse dynamics, the planar arm's analytic kinematics, the
+analytic minimum time, TracIK, and re-simulation of planned controls.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def _run(name: str, tmp_path, **kw) -> dict:
+    import importlib
+
+    return importlib.import_module(f"optas.examples.{name}").run(quick=True, out=str(tmp_path), **kw)
+
+
+def test_code_example(tmp_path):
+    m = _run("code_example", tmp_path)
+    assert m["solved"]
+    assert m["goal_error_m"] < 5e-3
+    assert m["min_clearance_m"] > -1e-6  # outside the sphere at every step
+    assert m["start_error_m"] < 1e-6
+
+
+def test_planar_ik(tmp_path):
+    m = _run("planar_ik", tmp_path)
+    assert m["ik_error_m"] < 1e-6
+    assert m["diffik_problem_type"] == "QuadraticCostLinearConstraints"
+    assert m["diffik_max_error_m"] < 1e-3
+    assert m["within_limits"]
+
+
+@pytest.mark.parametrize("name", ["figure_eight", "figure_eight_param"])
+def test_figure_eight(tmp_path, name):
+    m = _run(name, tmp_path)
+    assert m["solved"]
+    assert m["plan_max_error_m"] < 2e-3
+    assert m["playback_max_error_m"] < 1e-2
+    assert m["within_limits"]
+    assert m["held_joint_motion_rad"] == 0.0
+
+
+def test_dual_arm(tmp_path):
+    m = _run("dual_arm", tmp_path)
+    assert m["solved"]
+    assert max(m["left_error_m"], m["right_error_m"]) < 1e-4
+    assert min(m["left_facing"], m["right_facing"]) > 0.95
+
+
+def test_point_mass_planner(tmp_path):
+    m = _run("point_mass_planner", tmp_path)
+    assert m["solved"]
+    assert m["final_error_m"] < 1e-6 and m["start_error_m"] < 1e-6
+    assert m["min_clearance_m"] > -1e-6
+    assert m["max_speed_axis"] <= 1.0 + 1e-6
+    assert m["euler_residual"] < 1e-6
+
+
+def test_point_mass_mpc(tmp_path):
+    m = _run("point_mass_mpc", tmp_path)
+    assert m["final_goal_error_m"] < 0.02  # reached the second goal
+    assert m["min_clearance_m"] > 0.0  # never touched the moving obstacle
+
+
+def test_mixed_integer(tmp_path):
+    m = _run("mixed_integer", tmp_path)
+    assert m["solved"]
+    assert m["problem_type"].startswith("MixedInteger")
+    assert m["integrality_gap"] < 1e-6
+    assert m["max_penetration_m"] < 1e-6
+    assert m["final_error_m"] < 1e-6
+
+
+def test_pushing(tmp_path):
+    m = _run("pushing", tmp_path)
+    assert m["solved"]
+    assert m["goal_error"] < 1e-2
+    assert m["resimulation_error"] < 1e-5
+    assert m["max_complementarity"] <= 1e-5 + 1e-7
+    assert m["min_friction_cone"] > -1e-6
+    assert m["arm_max_error_m"] < 1e-3
+
+
+def test_sphere_collision(tmp_path):
+    m = _run("sphere_collision", tmp_path)
+    assert m["solved"]
+    assert m["min_gap_m"] > -1e-5
+    assert m["goal_error_m"] < 2e-2
+    assert len(m["links"]) >= 3
+
+
+def test_torque_control(tmp_path):
+    m = _run("torque_control", tmp_path)
+    assert m["max_rnea_vs_pybullet_nm"] < 1e-6
+    assert m["final_error_m"] < 1e-2
+
+
+def test_minimum_time(tmp_path):
+    m = _run("minimum_time", tmp_path)
+    assert m["solved"]
+    assert abs(m["duration_s"] - m["analytic_s"]) / m["analytic_s"] < 0.08
+    assert m["final_position_error_m"] < 1e-6 and m["final_speed"] < 1e-6
+    assert m["max_accel"] <= 2.0 + 1e-6
+
+
+def test_experiment1_2d_reaches_farther(tmp_path):
+    m = _run("experiment1", tmp_path)
+    assert m["reach_2d_m"] > m["reach_6d_m"] + 0.05
+    assert m["max_height_dev_2d_m"] <= 0.02 + 1e-4
+
+
+def test_experiment2(tmp_path, capsys):
+    pytest.importorskip("trac_ik", reason="pip install pytracik for the TracIK reference")
+    m = _run("experiment2", tmp_path, cycles=60)
+    results = m["results"]
+    assert ("tracik", False) in results
+    for (solver, manip), r in results.items():
+        assert r["within_limits"], (solver, manip)
+        assert r["solved_frac"] == 1.0, (solver, manip)
+        # 1 mm per axis on the linearised position: sqrt(3) mm plus linearisation error
+        assert r["max_error_m"] < 3e-3, (solver, manip)
+    assert {"ipopt", "sqpmethod"} <= {s for s, _ in results}
+    assert "solve time per cycle" in capsys.readouterr().out
+    assert len(m["files"]) == 3
+
+
+def test_cli_demo_list_and_example():
+    out = subprocess.run([sys.executable, "-m", "optas.cli", "demo", "--list"], capture_output=True, text=True,
+                         check=True).stdout
+    from optas.examples import EXAMPLES
+
+    for name in EXAMPLES:
+        assert name in out
+    bad = subprocess.run([sys.executable, "-m", "optas.cli", "demo", "no_such_demo"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "closest" in bad.stderr
+
+
+def test_cli_runs_an_example(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "optas.cli", "demo", "planar_ik", "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "planar_ik.png").is_file()
