@@ -78,18 +78,34 @@ class Solver(abc.ABC):
         self._p_slots = _slots(optimization.parameters)
         self._add_state_aliases()
         self._output_plan = self._make_output_plan()
+        self._output_dm_plan = [(label, idx.ravel(order="F"), cs.Sparsity.dense(*idx.shape))
+                                for label, idx in self._output_plan]
         self._x_opt: Optional[np.ndarray] = None
         self._is_setup = False
 
     # -------------------------------------------------------------- problem type
 
+    @classmethod
+    def unsupported_reason(cls, opt: Optimization) -> Optional[str]:
+        """Why this backend cannot take ``opt`` (``None`` when it can).
+
+        The default compares the exact problem class with
+        :attr:`accepted_problem_types` (exact, because the problem classes
+        derive from one another: a ``QuadraticCostNonlinearConstraints`` *is a*
+        ``QuadraticCostLinearConstraints`` in Python's eyes, but not for a QP solver).
+        """
+        accepted = cls.accepted_problem_types
+        if accepted is None or type(opt) in accepted:
+            return None
+        return f"it takes {', '.join(c.__name__ for c in accepted)}"
+
     def _check_problem_type(self) -> None:
-        accepted = self.accepted_problem_types
-        if accepted is None or isinstance(self.opt, accepted):
+        reason = self.unsupported_reason(self.opt)
+        if reason is None:
             return
         raise ProblemTypeError(
-            f"{type(self).__name__} cannot solve a {type(self.opt).__name__} problem; it takes "
-            f"{', '.join(c.__name__ for c in accepted)}. For this problem use {_who_can_solve(self.opt)}"
+            f"{type(self).__name__} cannot solve this {type(self.opt).__name__} problem: {reason}. "
+            f"For this problem use {_who_can_solve(self.opt)}"
         )
 
     # ------------------------------------------------------------------ labels
@@ -189,7 +205,8 @@ class Solver(abc.ABC):
         if self.error_on_fail and not self.did_solve():
             raise RuntimeError(f"{type(self).__name__} failed: {self._status_text()}")
         z = np.concatenate([x, self._p])
-        return {label: cs.DM(z[idx]) for label, idx in self._output_plan}
+        # DM(sparsity, column-major values) is the cheapest numeric DM constructor (a control loop pays it per label)
+        return {label: cs.DM(sp, z[idx]) for label, idx, sp in self._output_dm_plan}
 
     def _status_text(self) -> str:
         s = self.stats() or {}
@@ -220,21 +237,25 @@ class Solver(abc.ABC):
     # ------------------------------------------------------------ evaluation
 
     def _vectors(self, x, p) -> Tuple[np.ndarray, np.ndarray]:
-        def vec(value, slots: Dict[str, _Slot], size: int, aliases: Dict[str, _Slot]) -> np.ndarray:
+        def vec(value, slots: Dict[str, _Slot], size: int, aliases: Dict[str, object], kind: str) -> np.ndarray:
             if isinstance(value, dict):
                 out = np.zeros(size)
                 for key, v in value.items():
                     slot = slots.get(key)
-                    if slot is not None:
-                        self._write(out, slot, key, v)
+                    if slot is None:
+                        alias = aliases.get(key)
+                        slot = slots.get(alias) if isinstance(alias, str) else alias
+                    if slot is None:
+                        raise unknown_name(kind, key, list(slots) + list(aliases))
+                    self._write(out, slot, key, v)
                 return out
-            a = _to_array(value, "vector").flatten()
+            a = _to_array(value, kind).flatten()
             if a.size != size:
-                raise ShapeError(f"expected a stacked vector of {size} entries, got {a.size}")
+                raise ShapeError(f"expected a stacked {kind} vector of {size} entries, got {a.size}")
             return a
 
-        return (vec(x, self._x_slots, self.opt.nx, self._x_alias),
-                vec(p if p is not None else self._p, self._p_slots, self.opt.np, {}))
+        return (vec(x, self._x_slots, self.opt.nx, self._x_alias, "decision variable"),
+                vec(p if p is not None else self._p, self._p_slots, self.opt.np, self._p_alias, "parameter"))
 
     def evaluate_cost(self, x, p=None) -> float:
         """Cost at ``x`` (stacked vector or result dict) and ``p`` (vector or dict; current parameters by default)."""
@@ -280,13 +301,30 @@ class Solver(abc.ABC):
         return interp1d(t, a, axis=1, **interp_args)
 
 
-def _who_can_solve(opt: Optimization) -> str:
-    from ..optimization import (MixedIntegerNonlinearCostNonlinearConstrained, QuadraticCostLinearConstraints,
-                                QuadraticCostUnconstrained)
+def qp_unsupported_reason(opt: Optimization) -> Optional[str]:
+    """Why ``opt`` is not a continuous QP (quadratic cost, linear constraints), or ``None`` when it is."""
+    reasons = []
+    if opt.has_discrete_variables:
+        labels = [k for k in opt.decision_variables if opt.decision_variables.variable_is_discrete(k)]
+        reasons.append(f"it has integer decision variables ({', '.join(map(repr, labels))}) and this solver is "
+                       "continuous")
+    if not opt.is_cost_quadratic():
+        reasons.append("its cost is not quadratic in the decision variables")
+    if not opt.is_constraints_linear():
+        labels = [c.label for c in opt.nonlinear_rows]
+        reasons.append(f"it has nonlinear constraints ({', '.join(map(repr, labels))}), which this solver cannot "
+                       "take (they are never dropped)")
+    return "; ".join(reasons) if reasons else None
 
-    if isinstance(opt, MixedIntegerNonlinearCostNonlinearConstrained):
-        return "CasADiSolver with 'bonmin' (or a mixed-integer plugin such as knitro/gurobi/cplex where installed)"
-    if type(opt) in (QuadraticCostUnconstrained, QuadraticCostLinearConstraints):
+
+def _who_can_solve(opt: Optimization) -> str:
+    if opt.has_discrete_variables:
+        linear = opt.is_constraints_linear() and opt.is_cost_quadratic()
+        return ("CasADiSolver with 'bonmin' (or 'knitro' where installed)"
+                + ("; for a mixed-integer QP/LP also a CasADi mixed-integer QP plugin "
+                   "('gurobi'/'cplex' where installed; 'highs'/'cbc' when the cost is linear)" if linear else ""))
+    if qp_unsupported_reason(opt) is None:
         return ("OSQPSolver, CVXOPTSolver, CasADiSolver with a QP plugin (qpoases, osqp, qrqp, proxqp, highs, daqp, "
-                "piqp) or any NLP plugin, ScipyMinimizeSolver")
-    return "CasADiSolver with an NLP plugin (ipopt, sqpmethod, blocksqp, fatrop, ...) or ScipyMinimizeSolver"
+                "piqp) or any NLP plugin, or ScipyMinimizeSolver")
+    return ("CasADiSolver with an NLP plugin (ipopt, sqpmethod, blocksqp, fatrop, uno, ...) or ScipyMinimizeSolver "
+            "(SLSQP, trust-constr, COBYLA or COBYQA when it has constraints)")

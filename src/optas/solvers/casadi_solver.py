@@ -17,7 +17,19 @@ NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alp
 QP_PLUGINS = ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "gurobi", "cplex", "hpipm",
               "superscs", "ipqp", "clp", "cbc", "ooqp", "clarabel")
 MIXED_INTEGER_NLP = ("bonmin", "knitro")
-MIXED_INTEGER_QP = ("gurobi", "cplex", "cbc", "highs")
+#: conic plugins that accept integer variables with a quadratic cost
+MIXED_INTEGER_QP = ("gurobi", "cplex")
+#: conic plugins that accept integer variables when the cost is linear (MILP)
+MIXED_INTEGER_LP = ("gurobi", "cplex", "highs", "cbc")
+#: conic plugins that solve LPs only (no quadratic term)
+LP_ONLY = ("cbc", "clp")
+
+#: options a plugin needs to run on this CasADi build (see the project's environment notes);
+#: applied only when the user gives no value of their own
+_PLUGIN_DEFAULTS = {
+    "blocksqp": {"linsol": "ldl"},  # its default linear solver (MA27) is not shipped
+    "fatrop": {"structure_detection": "none"},  # 'auto' needs an optimal-control layout
+}
 
 _INSTALL_HINTS = {
     "knitro": "install Artelys Knitro and put its library on LD_LIBRARY_PATH (KNITRODIR)",
@@ -52,9 +64,12 @@ class CasADiSolver(Solver):
             solver_name: an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a QP
                 plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
             solver_options: options passed to the plugin (copied, never mutated).
-            warm_start_duals: start each solve from the previous solve's multipliers.
+            warm_start_duals: start each solve from the previous successful solve's multipliers
+                (primal start: the seed from :meth:`reset_initial_seed`).
         """
         options = dict(solver_options or {})
+        for key, value in _PLUGIN_DEFAULTS.get(solver_name, {}).items():
+            options.setdefault(key, value)
         self.solver_name = solver_name
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
@@ -97,24 +112,38 @@ class CasADiSolver(Solver):
 
     def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
         self._require("qp", name)
-        quadratic = type(self.opt) in (QuadraticCostUnconstrained, QuadraticCostLinearConstraints)
-        if is_mi:
-            quadratic = self.opt.is_cost_quadratic() and self.opt.is_constraints_linear()
-            if not quadratic or name not in MIXED_INTEGER_QP:
-                raise ProblemTypeError(
-                    f"QP plugin {name!r} cannot solve this {type(self.opt).__name__} problem; use 'bonmin'"
-                    + (f" or a mixed-integer QP plugin ({', '.join(MIXED_INTEGER_QP)})" if quadratic else "")
-                )
+        reason = None
+        if not (self.opt.is_cost_quadratic() and self.opt.is_constraints_linear()):
+            reason = (f"QP plugin {name!r} needs a quadratic cost and linear constraints; this is a "
+                      f"{type(self.opt).__name__} problem. Use an NLP plugin such as 'ipopt' or 'sqpmethod'"
+                      + (" ('bonmin' for its integer variables)" if is_mi else ""))
+        if reason is not None:
+            raise ProblemTypeError(reason)
+        H_is_zero = self._is_constant_zero_hessian()
+        if reason is None and name in LP_ONLY and not H_is_zero:
+            reason = f"{name!r} solves linear programs only; this problem has a quadratic cost"
+        if reason is None and is_mi:
+            capable = MIXED_INTEGER_LP if H_is_zero else MIXED_INTEGER_QP
+            if name not in capable:
+                installed = [n for n in capable if _available("qp", n)]
+                reason = (f"QP plugin {name!r} cannot take the integer variables of this mixed-integer "
+                          f"{'LP' if H_is_zero else 'QP'}; use 'bonmin'"
+                          + (f" or {', '.join(map(repr, installed))}" if installed else "")
+                          + (" (installed here: none of " + ", ".join(map(repr, capable)) + ")" if not installed else ""))
             options.setdefault("discrete", self.opt.discrete())
-        elif not quadratic:
-            raise ProblemTypeError(
-                f"QP plugin {name!r} needs a quadratic cost and linear constraints; this is a "
-                f"{type(self.opt).__name__} problem. Use an NLP plugin such as 'ipopt' or 'sqpmethod'"
-            )
+        if reason is not None:
+            raise ProblemTypeError(reason)
+        if name == "daqp" and H_is_zero:
+            # DAQP needs a proximal term for a linear cost (else it reports failure on any LP)
+            options["daqp"] = {"eps_prox": 1e-2, **dict(options.get("daqp", {}))}
         self._qp_data = self.opt.qp_function(bounds_as_rows=False)
         sp = self._qp_data.sparsity_out
         self._kind = "qp"
         self._solver = cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, options)
+
+    def _is_constant_zero_hessian(self) -> bool:
+        P = self.opt.quadratic_cost_terms()[0]
+        return P.nnz() == 0 or (P.is_constant() and not np.any(cs.DM(P).full()))
 
     def _solve(self) -> np.ndarray:
         lbx, ubx, lbg, ubg = self._bounds(self._p)
@@ -125,18 +154,26 @@ class CasADiSolver(Solver):
             H, h, A, lba, uba = self._qp_data(self._p)
             args.update(h=H, g=h, a=A, lba=lba, uba=uba)
         if self._warm_start_duals and self._lam_x is not None:
-            args.update(lam_x0=self._lam_x, lam_g0=self._lam_g if self._kind == "nlp" else self._lam_a)
+            args.update(lam_x0=self._lam_x, **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
         try:
             out = self._solver(**args)
             self._stats = dict(self._solver.stats())
         except RuntimeError as e:
-            self._stats = {"success": False, "return_status": f"backend error: {e}"}
+            # Some plugins (qpoases, osqp, ...) raise on infeasibility instead of returning a status;
+            # keep the status, forget the multipliers, so the next solve starts clean.
+            self._stats = {"success": False, "return_status": f"backend error: {e}".strip()}
+            try:
+                self._stats.update({k: v for k, v in self._solver.stats().items() if k != "success"})
+                self._stats["success"] = False
+            except Exception:
+                pass
+            self._lam_x = self._lam_g = None
             return self._x0.copy()
-        self._lam_x = out["lam_x"]
-        if self._kind == "nlp":
-            self._lam_g = out["lam_g"]
+        if self.did_solve():
+            self._lam_x = out["lam_x"]
+            self._lam_g = out["lam_g"] if self._kind == "nlp" else out["lam_a"]
         else:
-            self._lam_a = out["lam_a"]
+            self._lam_x = self._lam_g = None  # multipliers of a failed solve are no warm start
         return out["x"].full().flatten()
 
     def stats(self) -> dict:
