@@ -133,14 +133,19 @@ def qp_solver(problem):
 
 
 def pybullet_urdf(path: str) -> str:
-    """A copy of ``path`` PyBullet can load: visual/collision meshes it cannot find are dropped."""
+    """A copy of ``path`` PyBullet can load: meshes it cannot find are dropped, the others made absolute."""
     tree = ET.parse(path)
     base = Path(path).resolve().parent
     for link in tree.getroot().iter("link"):
         for tag in ("visual", "collision"):
             for element in list(link.findall(tag)):
                 mesh = element.find("geometry/mesh")
-                if mesh is not None and not (base / mesh.get("filename", "")).is_file():
+                if mesh is None:
+                    continue
+                filename = base / mesh.get("filename", "")
+                if filename.is_file():
+                    mesh.set("filename", str(filename))  # the copy lives in a temporary folder
+                else:
                     link.remove(element)
     handle = tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False)
     tree.write(handle.name)

@@ -179,14 +179,14 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False, cycle
                         "within_limits": bool(np.all(r["q"] >= lo - 1e-6) and np.all(r["q"] <= up + 1e-6)),
                         "_ms": ms, "_ee": ee, "_q": r["q"]}
     sim.close()
-    print_table(results, cycles)
+    print_table(results, cycles, robot.get_name())
     files = plot(results, targets, lo, up, C.output_dir(NAME, out), gui)
     return {"results": results, "cycles": cycles, "files": files}
 
 
-def print_table(results: dict, cycles: int) -> None:
+def print_table(results: dict, cycles: int, robot_name: str = "KUKA LWR") -> None:
     """The timing and accuracy summary, one row per (solver, cost)."""
-    print(f"figure-of-eight IK tracking, KUKA LWR, {cycles} cycles of {DT} s: solve time per cycle")
+    print(f"figure-of-eight IK tracking, {robot_name}, {cycles} cycles of {DT} s: solve time per cycle")
     print(f"{'solver':<12} {'cost':<18} {'mean ± std [ms]':>18} {'median':>8} {'p95':>8} "
           f"{'max err [mm]':>13} {'solved':>7}")
     for (solver, manip), r in results.items():
