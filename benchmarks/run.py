@@ -14,7 +14,7 @@ API; it is run in a subprocess pinned to one core (``taskset -c 0``) by:
              ``python -m venv`` + ``pip install pyoptas pytracik``; it is big,
              about 1.3 GB, because pyoptas pulls VTK)
 Raw JSONs go to benchmarks/results/raw/<impl>/, plots (PNG) and summary.md to
-benchmarks/results/.
+benchmarks/results/ (with --quick: benchmarks/results/quick/).
 """
 
 from __future__ import annotations
@@ -530,8 +530,10 @@ def main(argv=None) -> int:
     ap.add_argument("--core", type=int, default=0, help="CPU core for taskset (default 0)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per case process")
     args = ap.parse_args(argv)
-    global CLOCK
+    global CLOCK, RESULTS
     CLOCK = args.clock
+    if args.quick:  # smoke tests never overwrite the full run's results
+        RESULTS = RESULTS / "quick"
 
     jobs = plan(args)
     if not args.report_only:
