@@ -11,6 +11,8 @@ system-deps:
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
+	# Debian's ROS 1 (rospy) lives in Debian's dist-packages; append it to the venv's path (venv packages win)
+	$(BIN)/python -c 'import pathlib, sysconfig; pathlib.Path(sysconfig.get_paths()["purelib"], "debian-dist.pth").write_text("/usr/lib/python3/dist-packages\n")'
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[test,all]"
 	touch $(STAMP)
