@@ -32,15 +32,33 @@ def chromium() -> str:
     pytest.fail("headless Chromium is missing: run `bash scripts/system-deps.sh` (Debian package chromium)")
 
 
-def screenshot(url: str, out: Path, size=(900, 650)) -> np.ndarray:
+def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3) -> np.ndarray:
+    """Headless screenshot of ``url``. Chromium's virtual-time run now and then never
+    settles on a page with a live websocket, so a hung run is killed (its whole process
+    group) and tried again."""
+    import os
+    import signal
+
     from PIL import Image
 
-    with tempfile.TemporaryDirectory() as profile:
-        cmd = [chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
-               f"--window-size={size[0]},{size[1]}", "--virtual-time-budget=6000", url]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
-    assert out.is_file(), f"Chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-2000:]}"
-    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+    errors = []
+    for attempt in range(attempts):
+        with tempfile.TemporaryDirectory() as profile:
+            cmd = [chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+                   f"--window-size={size[0]},{size[1]}", "--virtual-time-budget=6000", url]
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    start_new_session=True)
+            try:
+                _, stderr = proc.communicate(timeout=40)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                _, stderr = proc.communicate()
+                errors.append(f"attempt {attempt + 1}: timed out")
+                continue
+        if out.is_file():
+            return np.asarray(Image.open(out).convert("RGB")).astype(int)
+        errors.append(f"attempt {attempt + 1}: exit {proc.returncode}: {stderr[-1500:]}")
+    pytest.fail("Chromium wrote no screenshot: " + " | ".join(errors))
 
 
 def orange_pixels(img: np.ndarray) -> int:
