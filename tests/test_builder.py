@@ -409,3 +409,12 @@ def test_euler_integration_with_derivs_align():
     res = np.asarray(cs.Function("r", [b.get_model_states("pm"), b.get_model_states("pm", 1)],
                                  [c.g - c.lb])(y, dy).full()).ravel()
     np.testing.assert_allclose(res, y[1:] - y[:-1] - 0.5 * dy[:-1], atol=1e-12)
+
+
+def test_model_with_its_own_number_of_time_steps():
+    # A control signal over the T − 1 intervals of a T-step plan.
+    plan = optas.TaskModel("x", 2, time_derivs=[0])
+    control = optas.TaskModel("u", 2, time_derivs=[0], T=4)
+    builder = optas.OptimizationBuilder(T=5, tasks=[plan, control])
+    assert builder.get_model_states("x").shape == (2, 5)
+    assert builder.get_model_states("u").shape == (2, 4)

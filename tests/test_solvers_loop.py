@@ -132,10 +132,10 @@ def test_osqp_settings_are_honoured_and_defaults_are_tight():
     opt = controller_problem()
     s = optas.OSQPSolver(opt).setup()
     assert s._osqp.settings.verbose is False or s._osqp.settings.verbose == 0
-    assert s._osqp.settings.eps_abs == pytest.approx(1e-6) and s._osqp.settings.polishing
-    s = optas.OSQPSolver(opt).setup(use_warm_start=False, settings={"eps_abs": 1e-3, "max_iter": 7, "polish": False})
+    assert s._osqp.settings.eps_abs == pytest.approx(1e-7) and not s._osqp.settings.polishing
+    s = optas.OSQPSolver(opt).setup(use_warm_start=False, settings={"eps_abs": 1e-3, "max_iter": 7, "polish": True})
     assert s._osqp.settings.eps_abs == pytest.approx(1e-3)
-    assert s._osqp.settings.max_iter == 7 and not s._osqp.settings.polishing
+    assert s._osqp.settings.max_iter == 7 and s._osqp.settings.polishing
     assert not s._osqp.settings.warm_starting
     with pytest.raises(ValueError, match="not_a_setting"):
         optas.OSQPSolver(opt).setup(settings={"not_a_setting": 1})
@@ -363,3 +363,15 @@ def test_docs_example_backend_works():
     np.testing.assert_allclose(np.asarray(out["x"]).flatten(), [1.0, 0.25], atol=1e-8)  # projection of c on the box
     with pytest.raises(optas.exceptions.ProblemTypeError):
         ns["ProjectedGradientSolver"](controller_problem())
+
+
+def test_robot_without_position_states_solves():
+    # Published differential-IK scripts optimise joint velocities only (time_derivs=[1]).
+    import pybullet_data, os
+    robot = optas.RobotModel(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"), time_derivs=[1])
+    builder = optas.OptimizationBuilder(T=1, robots=robot, derivs_align=True)
+    dq = builder.get_model_state(robot.get_name(), 0, time_deriv=1)
+    builder.add_cost_term("c", optas.sumsqr(dq - 0.1))
+    solver = optas.CasADiSolver(builder.build()).setup("qpoases", {"printLevel": "none"})
+    solution = solver.solve()
+    np.testing.assert_allclose(solution[f"{robot.get_name()}/dq"].full().ravel(), 0.1, atol=1e-9)

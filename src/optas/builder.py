@@ -131,15 +131,17 @@ class OptimizationBuilder:
             out.append(int(v))
         return out[0], out[1]
 
-    def _n_columns(self, time_deriv: int) -> int:
-        return self.T if self.derivs_align else self.T - time_deriv
+    def _n_columns(self, model: Model, time_deriv: int) -> int:
+        # A model may carry its own number of time steps (e.g. a control signal with T − 1 columns).
+        T = self.T if model.T is None else int(model.T)
+        return T if self.derivs_align else T - time_deriv
 
     def _add_model(self, model: Model) -> None:
         for d in model.time_derivs:
-            n = self._n_columns(d)
+            n = self._n_columns(model, d)
             if n < 1:
                 raise ValueError(
-                    f"T={self.T} is too small for model {model.get_name()!r}: time derivative {d} needs "
+                    f"T={self.T if model.T is None else model.T} is too small for model {model.get_name()!r}: time derivative {d} needs "
                     f"T ≥ {d + 1} (or derivs_align=True)"
                 )
             if isinstance(model, RobotModel):

@@ -125,7 +125,7 @@ class Solver(abc.ABC):
                                                                np.array(model.optimized_joint_indexes), model.ndof)
                 else:
                     self._x_alias[model.state_name(d)] = slot
-            if isinstance(model, RobotModel) and model.state_parameter_name(0) in self._p_slots:
+            if isinstance(model, RobotModel) and 0 in model.time_derivs and model.state_parameter_name(0) in self._p_slots:
                 # Label used by older releases of the published package.
                 self._p_alias[f"{model.get_name()}/P"] = model.state_parameter_name(0)
 

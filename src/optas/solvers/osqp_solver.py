@@ -24,7 +24,8 @@ from .base import Solver, qp_unsupported_reason
 _RENAMED_SETTINGS = {"polish": "polishing", "warm_start": "warm_starting"}
 
 #: defaults tight enough to agree with interior-point/active-set solvers to ~1e-6
-_DEFAULT_SETTINGS = {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "polishing": True}
+# No polishing by default: OSQP 1.x prints a line per solve about it even with verbose=False.
+_DEFAULT_SETTINGS = {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False}
 
 
 def _import_osqp():
@@ -57,7 +58,7 @@ class OSQPSolver(Solver):
                 previous successful solve's dual variables; when False every solve is a cold start.
             settings: OSQP settings (``eps_abs``, ``max_iter``, ``verbose``, ...); OSQP 0.6 names
                 ``polish``/``warm_start`` are accepted. Defaults: ``verbose=False``,
-                ``eps_abs=eps_rel=1e-6``, ``polishing=True``, unless given here.
+                ``eps_abs=eps_rel=1e-7``, ``polishing=False`` (OSQP 1.x prints on every polished solve), unless given here.
         """
         osqp = _import_osqp()
         import scipy.sparse  # noqa: F401  (fail early if SciPy is missing)
