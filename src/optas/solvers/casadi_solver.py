@@ -57,7 +57,8 @@ class CasADiSolver(Solver):
     """Solve with a CasADi plugin, created once in :meth:`setup` and reused by every :meth:`solve`."""
 
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
-              warm_start_duals: bool = False) -> "CasADiSolver":
+              warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
+              feasibility_tol: float = 1e-6) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -66,6 +67,15 @@ class CasADiSolver(Solver):
             solver_options: options passed to the plugin (copied, never mutated).
             warm_start_duals: start each solve from the previous successful solve's multipliers
                 (primal start: the seed from :meth:`reset_initial_seed`).
+            fast: the control-loop fast path: the whole solve (bounds, QP data, plugin,
+                feasibility check) is one CasADi call; see :mod:`optas.solvers.fast_path`.
+                On success :meth:`stats` holds only ``success``/``return_status``; a failed
+                fast solve is re-run through the plugin's normal call to report its status.
+            compile: generate C for the fast path, compile it with gcc and cache it on disk by a
+                hash of the problem (needs a C compiler, else it runs interpreted with a warning).
+                Plugins with C code generation (``qrqp``, ``sqpmethod`` with ``qrqp``) are compiled
+                loop and all; for the others the problem's functions are compiled.
+            feasibility_tol: largest violation the fast path accepts as solved.
         """
         options = dict(solver_options or {})
         for key, value in _PLUGIN_DEFAULTS.get(solver_name, {}).items():
@@ -89,6 +99,18 @@ class CasADiSolver(Solver):
             )
         self.num_backend_builds += 1
         self._bounds = self.opt.bounds_function()
+        self._fast = None
+        if fast:
+            from .fast_path import FastCall
+
+            make = self._make_plugin
+            self._fast = FastCall(self.opt, self._kind, make, self._options,
+                                  compile=bool(compile),
+                                  feasibility_tol=feasibility_tol)
+            self._fast_lam_x = np.zeros(self.opt.nx)
+            self._fast_lam_g = np.zeros(self._fast.n_lam_g)
+        elif compile:
+            raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         self._is_setup = True
         return self
 
@@ -108,7 +130,9 @@ class CasADiSolver(Solver):
             options.setdefault("discrete", self.opt.discrete())
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
         self._kind = "nlp"
-        self._solver = cs.nlpsol("optas_nlp", name, nlp, options)
+        self._options = options
+        self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
+        self._solver = self._make_plugin(options)
 
     def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
         self._require("qp", name)
@@ -139,13 +163,26 @@ class CasADiSolver(Solver):
         self._qp_data = self.opt.qp_function(bounds_as_rows=False)
         sp = self._qp_data.sparsity_out
         self._kind = "qp"
-        self._solver = cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, options)
+        self._options = options
+        self._make_plugin = lambda opts: cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, opts)
+        self._solver = self._make_plugin(options)
 
     def _is_constant_zero_hessian(self) -> bool:
         P = self.opt.quadratic_cost_terms()[0]
         return P.nnz() == 0 or (P.is_constant() and not np.any(cs.DM(P).full()))
 
     def _solve(self) -> np.ndarray:
+        if self._fast is not None:
+            x, lam_x, lam_g, ok, violation = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
+            if ok:
+                if self._warm_start_duals:
+                    self._fast_lam_x, self._fast_lam_g = lam_x, lam_g
+                self._stats = {"success": True, "return_status": "solved (fast path)",
+                               "max_violation": violation}
+                return x
+            self._fast_lam_x[:] = 0.0
+            self._fast_lam_g[:] = 0.0
+            # Re-run through the plugin's normal call: it reports the real status.
         lbx, ubx, lbg, ubg = self._bounds(self._p)
         args = {"x0": self._x0, "lbx": lbx, "ubx": ubx}
         if self._kind == "nlp":

@@ -1,0 +1,89 @@
+"""Compiled evaluation of CasADi functions, cached on disk.
+
+:func:`compile_function` generates C code for a ``casadi.Function``, compiles
+it with the system C compiler into a shared library named by a hash of the
+function (its serialised expression graph, the CasADi version and the
+compiler flags), and loads it with ``casadi.external``. A second run with the
+same problem finds the library and does not recompile. Without a compiler
+the function is returned as it is (interpreted), with a warning — compiling
+is never needed for correctness.
+
+The cache lives in ``$OPTAS_CACHE_DIR`` or ``~/.cache/optas``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Optional, Sequence
+
+import casadi as cs
+
+DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def cache_dir() -> Path:
+    """Directory of compiled functions (created on demand)."""
+    root = os.environ.get("OPTAS_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "optas")
+    path = Path(root)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def find_compiler() -> Optional[str]:
+    """The C compiler to use (``$CC``, else gcc, cc or clang), or ``None``."""
+    for candidate in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if candidate and shutil.which(candidate):
+            return shutil.which(candidate)
+    return None
+
+
+def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS) -> str:
+    """Hex digest identifying ``f``'s expression graph, CasADi version and flags."""
+    h = hashlib.sha256()
+    h.update(f.serialize().encode())
+    h.update(cs.__version__.encode())
+    h.update(" ".join(flags).encode())
+    return h.hexdigest()[:20]
+
+
+def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False) -> cs.Function:
+    """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present."""
+    compiler = find_compiler()
+    if compiler is None:
+        warnings.warn("optas: no C compiler found (set CC or install gcc); running "
+                      f"{f.name()!r} interpreted", RuntimeWarning, stacklevel=2)
+        return f
+    name = f.name()
+    key = function_hash(f, flags)
+    library = cache_dir() / f"{name}_{key}.so"
+    if not library.exists():
+        with tempfile.TemporaryDirectory(prefix="optas_cg_") as tmp:
+            source = f"{name}_{key}.c"
+            cg = cs.CodeGenerator(source, {"with_header": False})
+            cg.add(f)
+            cwd = os.getcwd()
+            try:
+                os.chdir(tmp)
+                cg.generate()
+            finally:
+                os.chdir(cwd)
+            partial = Path(tmp) / f"{name}_{key}.so"
+            cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), "-lm"]
+            result = subprocess.run(cmd, capture_output=True, text=True)
+            if result.returncode != 0:
+                warnings.warn(f"optas: compiling {name!r} failed ({result.stderr.strip()[:300]}); "
+                              "running it interpreted", RuntimeWarning, stacklevel=2)
+                return f
+            # Atomic publish so two processes compiling the same function never see half a file.
+            tmp_target = library.with_suffix(f".{os.getpid()}.tmp")
+            shutil.copyfile(partial, tmp_target)
+            os.replace(tmp_target, library)
+            if verbose:
+                print(f"optas: compiled {name!r} -> {library}")
+    return cs.external(name, str(library))
