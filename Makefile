@@ -11,10 +11,11 @@ system-deps:
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	# Debian's ROS 1 (rospy) lives in Debian's dist-packages; append it to the venv's path (venv packages win)
-	$(BIN)/python -c 'import pathlib, sysconfig; pathlib.Path(sysconfig.get_paths()["purelib"], "debian-dist.pth").write_text("/usr/lib/python3/dist-packages\n")'
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[test,all]"
+	# Debian's ROS 1 (rospy) lives in Debian's dist-packages; append it to the venv's path (venv packages win).
+	# Written after pip install, so pip never counts a Debian package as installed in the venv.
+	$(BIN)/python -c 'import pathlib, sysconfig; pathlib.Path(sysconfig.get_paths()["purelib"], "debian-dist.pth").write_text("/usr/lib/python3/dist-packages\n")'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -22,7 +23,7 @@ setup: $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/optas demo
 
-test: $(STAMP) system-deps
+test: system-deps $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
 
 bench: $(STAMP)

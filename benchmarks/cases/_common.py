@@ -74,10 +74,21 @@ SQP_QUIET = {
 # Under a package that does not accept the configuration (the published
 # pyoptas has no compile option: ``setup`` raises TypeError), the case is
 # reported as "n/a" with the error text, never as a crash.
+SQP_FAST = {
+    "qpsol": "daqp",
+    "qpsol_options": {"error_on_fail": False},
+    "convexify_strategy": "regularize",  # the manipulability term makes the Hessian indefinite
+    "print_iteration": False,
+    "print_header": False,
+    "print_status": False,
+    "print_time": False,
+}
+
+# One entry per problem class: a QP (quadratic cost, linear constraints) goes to
+# DAQP, anything else to SQP with DAQP; both through the one-call fast path.
 FAST_CONFIG = {
-    "class": "CasADiSolver",
-    "setup_args": ["sqpmethod", SQP_QUIET],
-    "setup_kwargs": {"compile": True},
+    "qp": {"class": "CasADiSolver", "setup_args": ["daqp", {}], "setup_kwargs": {"fast": True}},
+    "nlp": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST], "setup_kwargs": {"fast": True}},
 }
 
 
@@ -105,6 +116,10 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None):
         )
     if name == "fast":
         cfg = fast_config()
+        if "qp" in cfg:
+            is_qp = getattr(opt, "is_cost_quadratic", lambda: False)() and \
+                getattr(opt, "is_constraints_linear", lambda: False)()
+            cfg = cfg["qp" if is_qp else "nlp"]
         cls = getattr(optas, cfg["class"], None)
         if cls is None:
             raise NotAvailable(f"optas has no solver class {cfg['class']!r}")
