@@ -146,3 +146,16 @@ def test_cli_runs_an_example(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "planar_ik.png").is_file()
+
+
+def test_render_option_saves_a_3d_view_of_the_plan(tmp_path):
+    from PIL import Image
+
+    from optas.examples import sphere_collision
+
+    assert sphere_collision.main(["--quick", "--render", "--out", str(tmp_path)]) == 0
+    img = np.asarray(Image.open(tmp_path / "plan_3d.png").convert("RGB")).astype(int)
+    # The red obstacle sphere is drawn, and the scene is not blank.
+    red = (img[..., 0] > 150) & (img[..., 1] < 0.6 * img[..., 0]) & (img[..., 2] < 0.6 * img[..., 0])
+    assert red.sum() > 200
+    assert (tmp_path / "plan.npz").is_file()  # the plan, for `optas view ROBOT --plan plan.npz`

@@ -49,6 +49,10 @@ def parse_args(argv: Optional[Sequence[str]], description: str) -> argparse.Name
     parser.add_argument("--quick", action="store_true", help="shorter run (used by the test suite)")
     parser.add_argument("--out", default=None, help="folder for plots (default: out/<example>/)")
     parser.add_argument("--gui", action="store_true", help="open PyBullet and matplotlib windows")
+    parser.add_argument("--render", action="store_true", help="save a 3-D rendering of the final plan (PNG)")
+    parser.add_argument("--view", action="store_true",
+                        help="save the 3-D rendering and show the plan in the browser view (127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8080, help="port of the browser view (with --view)")
     return parser.parse_args(argv)
 
 
@@ -240,9 +244,37 @@ def report(name: str, metrics: Dict[str, object], files: Sequence[str] = ()) -> 
         print(f"  wrote {f}")
 
 
+def plan_view(robot, Q, t=None, obstacles=None, paths=None, trace_link: Optional[str] = None) -> dict:
+    """What ``--render``/``--view`` show of a planning example: its robot, joint plan (ndof×N,
+    rad), times (s), spherical obstacles ``[(centre, radius), ...]`` (m) and target paths (3×M, m)."""
+    return {"robot": robot, "Q": np.asarray(Q, dtype=float), "t": t, "obstacles": obstacles,
+            "paths": paths, "trace_link": trace_link}
+
+
+def show_result(name: str, view: dict, out: Optional[str], browser: bool, port: int = 8080) -> str:
+    """Render ``view`` (from :func:`plan_view`) to ``<out>/plan_3d.png``; serve it with ``browser``."""
+    from optas.visualize import show_plan
+
+    png = str(output_dir(name, out) / "plan_3d.png")
+    if browser:
+        print(f"[{name}] browser view on http://127.0.0.1:{port}/ (Ctrl-C to stop)")
+    show_plan(view["robot"], view["Q"], view.get("t"), obstacles=view.get("obstacles"), paths=view.get("paths"),
+              png=png, browser=browser, port=port, trace_link=view.get("trace_link"),
+              save=str(output_dir(name, out) / "plan.npz"))
+    return png
+
+
 def example_main(name: str, run: Callable[..., dict], argv: Optional[Sequence[str]], description: str) -> int:
-    """Parse the common flags, call ``run`` and print its metrics; return 0."""
+    """Parse the common flags, call ``run`` and print its metrics; with ``--render``/``--view`` show
+    its plan in 3-D (examples without a plan say so); return 0."""
     args = parse_args(argv, description)
     metrics = run(quick=args.quick, out=args.out, gui=args.gui)
-    report(name, metrics, metrics.get("files", ()))
+    view = metrics.pop("view", None)
+    files = list(metrics.get("files", ()))
+    if args.render or args.view:
+        if view is None:
+            print(f"[{name}] has no joint plan to show in 3-D", file=sys.stderr)
+        else:
+            files.append(show_result(name, view, args.out, browser=args.view, port=args.port))
+    report(name, metrics, files)
     return 0

@@ -78,7 +78,9 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     files = [C.save(fig, outdir / "path.png", gui)]
     return {"solved": solver.did_solve(), "goal_error_m": float(np.linalg.norm(path[-1] - goal)),
             "min_clearance_m": float(clearance.min()), "start_error_m": float(np.linalg.norm(path[0] - p0)),
-            "files": files}
+            "files": files,
+            "view": C.plan_view(robot, plan, np.arange(T) * 0.1, obstacles=[(obstacle, radius)],
+                                paths={"goal": np.column_stack([p0, goal])}, trace_link=tip)}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

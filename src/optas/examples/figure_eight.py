@@ -112,7 +112,8 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False,
             "within_limits": bool(np.all(plan >= lo[:, None] - 1e-6) and np.all(plan <= up[:, None] + 1e-6)),
             "held_joint_motion_rad": float(np.ptp(plan[robot.parameter_joint_indexes], axis=1).max())
             if robot.num_param_joints else 0.0,
-            "files": files}
+            "files": files,
+            "view": C.plan_view(robot, plan, times, paths={"target": ref}, trace_link=tip)}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

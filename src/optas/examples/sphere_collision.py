@@ -68,7 +68,9 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     ax.legend(fontsize=7)
     files = [C.save(fig, outdir / "gaps.png", gui)]
     return {"solved": solver.did_solve(), "min_gap_m": float(gaps.min()),
-            "goal_error_m": float(np.linalg.norm(tip_path[-1] - goal)), "links": links, "files": files}
+            "goal_error_m": float(np.linalg.norm(tip_path[-1] - goal)), "links": links, "files": files,
+            "view": C.plan_view(robot, plan, np.arange(T) * 0.1, obstacles=[(ball, ball_r)],
+                                paths={"goal": np.column_stack([p0, goal])}, trace_link=tip)}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
