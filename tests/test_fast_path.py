@@ -146,3 +146,28 @@ def test_compile_needs_fast():
     robot, opt = fig8_ik_problem()
     with pytest.raises(ValueError, match="fast=True"):
         optas.CasADiSolver(opt).setup("daqp", compile=True)
+
+
+def test_compiled_nlp_derivatives_match_and_are_cached():
+    # Constrained Rosenbrock (analytic optimum on the unit-ish circle checked against IPOPT, plain).
+    builder = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
+    y = builder.get_model_state("m", 0)
+    a = builder.add_parameter("a")
+    builder.add_cost_term("rosenbrock", (a - y[0]) ** 2 + 100 * (y[1] - y[0] ** 2) ** 2)
+    builder.add_leq_inequality_constraint("disc", optas.sumsqr(y), 1.5)
+    opt = builder.build()
+    quiet = {"print_time": 0, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+    plain = optas.CasADiSolver(opt).setup("ipopt", quiet)
+    compiled = optas.CasADiSolver(opt).setup("ipopt", quiet, fast=True, compile=True)
+    assert compiled._fast.compiled == "problem functions"
+    libraries = sorted(codegen.cache_dir().glob("optas_nlp_*.so"))
+    assert len(libraries) == 1
+    for value in (1.0, 1.2, 0.3):
+        for solver in (plain, compiled):
+            solver.reset_parameters({"a": value})
+            solver.reset_initial_seed({"m/y": [0.0, 0.0]})
+        np.testing.assert_allclose(compiled.solve()["m/y"].full().ravel(), plain.solve()["m/y"].full().ravel(),
+                                   atol=1e-7)
+        assert compiled.did_solve() and plain.did_solve()
+    optas.CasADiSolver(opt).setup("ipopt", quiet, fast=True, compile=True)
+    assert sorted(codegen.cache_dir().glob("optas_nlp_*.so")) == libraries  # cached: nothing rebuilt

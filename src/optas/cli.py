@@ -78,8 +78,8 @@ def _default_demo(argv: List[str]) -> int:
     from .examples import experiment2
 
     if not any(a.startswith("--manip-solvers") for a in argv):
-        fast = [s for s in ("slsqp", "ipopt") if s in experiment2.solver_factories()][:1]
-        argv = ["--manip-solvers", ",".join(fast)] + list(argv)
+        quick_ones = [s for s in ("slsqp", "fast") if s in experiment2.solver_factories()]
+        argv = ["--manip-solvers", ",".join(quick_ones)] + list(argv)
     return experiment2.main(argv)
 
 

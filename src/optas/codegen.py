@@ -52,38 +52,72 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS) -> str:
     return h.hexdigest()[:20]
 
 
-def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False) -> cs.Function:
-    """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present."""
+def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
+                   verbose: bool) -> Optional[Path]:
+    """Generate ``functions`` into one C file and compile it to ``<cache>/<stem>_<key>.so`` (reused when present)."""
     compiler = find_compiler()
     if compiler is None:
-        warnings.warn("optas: no C compiler found (set CC or install gcc); running "
-                      f"{f.name()!r} interpreted", RuntimeWarning, stacklevel=2)
-        return f
-    name = f.name()
-    key = function_hash(f, flags)
-    library = cache_dir() / f"{name}_{key}.so"
-    if not library.exists():
-        with tempfile.TemporaryDirectory(prefix="optas_cg_") as tmp:
-            source = f"{name}_{key}.c"
-            cg = cs.CodeGenerator(source, {"with_header": False})
+        warnings.warn(f"optas: no C compiler found (set CC or install gcc); running {stem!r} interpreted",
+                      RuntimeWarning, stacklevel=3)
+        return None
+    library = cache_dir() / f"{stem}_{key}.so"
+    if library.exists():
+        return library
+    with tempfile.TemporaryDirectory(prefix="optas_cg_") as tmp:
+        source = f"{stem}_{key}.c"
+        cg = cs.CodeGenerator(source, {"with_header": False})
+        for f in functions:
             cg.add(f)
-            cwd = os.getcwd()
-            try:
-                os.chdir(tmp)
-                cg.generate()
-            finally:
-                os.chdir(cwd)
-            partial = Path(tmp) / f"{name}_{key}.so"
-            cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), "-lm"]
-            result = subprocess.run(cmd, capture_output=True, text=True)
-            if result.returncode != 0:
-                warnings.warn(f"optas: compiling {name!r} failed ({result.stderr.strip()[:300]}); "
-                              "running it interpreted", RuntimeWarning, stacklevel=2)
-                return f
-            # Atomic publish so two processes compiling the same function never see half a file.
-            tmp_target = library.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copyfile(partial, tmp_target)
-            os.replace(tmp_target, library)
-            if verbose:
-                print(f"optas: compiled {name!r} -> {library}")
-    return cs.external(name, str(library))
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            cg.generate()
+        finally:
+            os.chdir(cwd)
+        partial = Path(tmp) / f"{stem}_{key}.so"
+        cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), "-lm"]
+        result = subprocess.run(cmd, capture_output=True, text=True)
+        if result.returncode != 0:
+            warnings.warn(f"optas: compiling {stem!r} failed ({result.stderr.strip()[:300]}); running it "
+                          "interpreted", RuntimeWarning, stacklevel=3)
+            return None
+        # Atomic publish so two processes compiling the same function never see half a file.
+        tmp_target = library.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(partial, tmp_target)
+        os.replace(tmp_target, library)
+        if verbose:
+            print(f"optas: compiled {stem!r} -> {library}")
+    return library
+
+
+def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False) -> cs.Function:
+    """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present."""
+    library = _build_library([f], function_hash(f, flags), f.name(), flags, verbose)
+    return f if library is None else cs.external(f.name(), str(library))
+
+
+def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, flags: Sequence[str] = ("-O1", "-fPIC", "-shared"),
+                 verbose: bool = False) -> Optional[dict]:
+    """An NLP ``{"x", "p", "f", "g"}`` (MX) whose cost and constraints are one compiled function.
+
+    The library also holds that function's Jacobian and the Jacobian of its
+    Jacobian under CasADi's ``jac_<name>`` naming, so an NLP plugin's
+    gradients, constraint Jacobians and exact Lagrangian Hessians are all
+    evaluated as native code. ``None`` when nothing could be compiled.
+    ``-O1``: the second derivatives of e.g. a manipulability term are large C
+    files, and ``-O2`` costs minutes of compile time for a few percent.
+    """
+    probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
+    key = function_hash(probe, flags)
+    name = f"optas_nlp_{key}"
+    F = cs.Function(name, [x, p], [f, g], ["x", "p"], ["f", "g"])
+    J = F.jacobian()
+    H = J.jacobian()
+    library = _build_library([F, J, H], key, "optas_nlp", flags, verbose)
+    if library is None:
+        return None
+    external = cs.external(name, str(library))
+    X = cs.MX.sym("x", x.numel())
+    P = cs.MX.sym("p", p.numel())
+    fe, ge = external(X, P)
+    return {"x": X, "p": P, "f": fe, "g": ge}

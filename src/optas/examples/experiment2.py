@@ -59,7 +59,18 @@ def solver_factories() -> Dict[str, Callable]:
         out["slsqp"] = lambda opt: scipy_solver(opt).setup("SLSQP")
     out["ipopt"] = lambda opt: optas.CasADiSolver(opt).setup("ipopt", C.ipopt_quiet())
     out["sqpmethod"] = lambda opt: optas.CasADiSolver(opt).setup("sqpmethod", C.sqp_quiet())
+    out["fast"] = fastest
     return out
+
+
+def fastest(opt):
+    """This project's fastest configuration: the one-call fast path, DAQP for a QP (the builder
+    states the squared tolerances as linear bands, so the plain task is one), SQP over DAQP with a
+    regularised Hessian when the manipulability term makes the cost nonconvex."""
+    if opt.is_cost_quadratic() and opt.is_constraints_linear():
+        return optas.CasADiSolver(opt).setup("daqp", fast=True)
+    options = C.sqp_quiet(qpsol="daqp", qpsol_options={"error_on_fail": False}, convexify_strategy="regularize")
+    return optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True)
 
 
 #: Solvers left out of the manipulability runs unless asked for by name, and why.

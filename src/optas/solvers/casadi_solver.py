@@ -73,10 +73,13 @@ class CasADiSolver(Solver):
                 fast solve is re-run through the plugin's normal call to report its status.
             compile: generate C for the fast path, compile it with gcc and cache it on disk by a
                 hash of the problem (needs a C compiler, else it runs interpreted with a warning).
-                Plugins with C code generation (``qrqp``, ``sqpmethod`` with ``qrqp``) are compiled
-                loop and all; for the others the problem's functions are compiled.
+                For an NLP plugin the cost, constraints and their first and second derivatives
+                become one library (the plugin's loop is its own C++); a QP plugin with C code
+                generation (``qrqp``) is compiled loop and all, for the others the QP data is.
             feasibility_tol: largest violation the fast path accepts as solved.
         """
+        if compile and not fast:
+            raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         options = dict(solver_options or {})
         for key, value in _PLUGIN_DEFAULTS.get(solver_name, {}).items():
             options.setdefault(key, value)
@@ -90,7 +93,7 @@ class CasADiSolver(Solver):
         if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
             self._setup_qp(solver_name, options, is_mi)
         elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
-            self._setup_nlp(solver_name, options, is_mi)
+            self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast))
         else:
             plugins = available_plugins()
             raise SolverNotAvailableError(
@@ -109,8 +112,6 @@ class CasADiSolver(Solver):
                                   feasibility_tol=feasibility_tol)
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
-        elif compile:
-            raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         self._is_setup = True
         return self
 
@@ -119,7 +120,7 @@ class CasADiSolver(Solver):
             hint = _INSTALL_HINTS.get(name, "it is not part of this CasADi build")
             raise SolverNotAvailableError(f"CasADi plugin {name!r} is not installed here: {hint}")
 
-    def _setup_nlp(self, name: str, options: dict, is_mi: bool) -> None:
+    def _setup_nlp(self, name: str, options: dict, is_mi: bool, compile: bool = False) -> None:
         self._require("nlp", name)
         if is_mi:
             if name not in MIXED_INTEGER_NLP:
@@ -129,6 +130,11 @@ class CasADiSolver(Solver):
                 )
             options.setdefault("discrete", self.opt.discrete())
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
+        if compile:
+            from ..codegen import compiled_nlp
+
+            # Cost, constraints and their first and second derivatives as one cached C library.
+            nlp = compiled_nlp(self.opt.x, self.opt.p, self.opt.cost, self.opt.g) or nlp
         self._kind = "nlp"
         self._options = options
         self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)

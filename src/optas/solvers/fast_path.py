@@ -53,7 +53,13 @@ class FastCall:
         if compile and not want:
             warnings.warn("optas: no C compiler found; the fast path runs interpreted", RuntimeWarning, stacklevel=3)
         self.call = self._graph(opt, data)
-        if want:
+        if want and kind == "nlp":
+            # The NLP's functions arrive compiled (codegen.compiled_nlp); the loop is the plugin's C++.
+            compiled_data = compile_function(data)
+            if compiled_data is not data:
+                self.call = self._graph(opt, compiled_data)
+            self.compiled = "problem functions"
+        elif want:
             try:  # the whole solve, plugin loop included, as one C library
                 self.call = _compile_quietly(self.call)
                 self.compiled = "solver loop and problem functions"
