@@ -87,8 +87,9 @@ SQP_FAST = {
 # One entry per problem class: a QP (quadratic cost, linear constraints) goes to
 # DAQP, anything else to SQP with DAQP; both through the one-call fast path.
 FAST_CONFIG = {
-    "qp": {"class": "CasADiSolver", "setup_args": ["daqp", {}], "setup_kwargs": {"fast": True}},
-    "nlp": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST], "setup_kwargs": {"fast": True}},
+    "qp": {"class": "CasADiSolver", "setup_args": ["daqp", {}], "setup_kwargs": {"fast": True, "compile": True}},
+    "nlp": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST],
+            "setup_kwargs": {"fast": True, "compile": True}},
 }
 
 

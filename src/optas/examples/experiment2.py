@@ -64,13 +64,15 @@ def solver_factories() -> Dict[str, Callable]:
 
 
 def fastest(opt):
-    """This project's fastest configuration: the one-call fast path, DAQP for a QP (the builder
-    states the squared tolerances as linear bands, so the plain task is one), SQP over DAQP with a
-    regularised Hessian when the manipulability term makes the cost nonconvex."""
+    """This project's fastest configuration: the one-call fast path, compiled (C code cached on
+    disk; the first run with the manipulability term spends about 8 s compiling its second
+    derivatives). DAQP for a QP (the builder states the squared tolerances as linear bands, so
+    the plain task is one); SQP over DAQP with a regularised Hessian when the manipulability
+    term makes the cost nonconvex."""
     if opt.is_cost_quadratic() and opt.is_constraints_linear():
-        return optas.CasADiSolver(opt).setup("daqp", fast=True)
+        return optas.CasADiSolver(opt).setup("daqp", fast=True, compile=True)
     options = C.sqp_quiet(qpsol="daqp", qpsol_options={"error_on_fail": False}, convexify_strategy="regularize")
-    return optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True)
+    return optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
 
 
 #: Solvers left out of the manipulability runs unless asked for by name, and why.

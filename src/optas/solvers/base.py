@@ -136,7 +136,7 @@ class Solver(abc.ABC):
             a = a[slot.rows, :]
         elif slot.rows is not None and a.ndim == 1 and a.size == slot.full_rows and n == 1:
             a = a[slot.rows]
-        if a.shape == (m, n) or a.ndim == 2 and a.shape == (m, n):
+        if a.shape == (m, n):
             flat = a.ravel(order="F")
         elif a.size == m * n and (a.ndim <= 1 or m == 1 or n == 1):
             flat = a.ravel()
