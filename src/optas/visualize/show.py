@@ -42,6 +42,7 @@ def render_plan(robot, plan: Plan, png: str = "plan.png", window_size: Sequence[
     for i, a in zip(idx[:-1], alphas[:-1]):
         vis.robot(robot, Q[:, i], alpha=float(a))
     vis.robot(robot, Q[:, idx[-1]], alpha=1.0)
+    _skeleton(vis, robot, Q[:, idx[-1]])
     for x, y, z, r in plan.obstacles:
         vis.sphere(float(r), [x, y, z], rgb=(0.9, 0.15, 0.15), alpha=0.5, theta_resolution=32, phi_resolution=32)
     colours = [(0.1, 0.75, 0.25), (0.15, 0.45, 1.0), (1.0, 0.65, 0.0)]
@@ -54,6 +55,36 @@ def render_plan(robot, plan: Plan, png: str = "plan.png", window_size: Sequence[
         poser = link_poser(robot, [trace_link])
         vis.polyline(np.column_stack([poser(Q[:, i])[trace_link][:3, 3] for i in range(n)]), (0.9, 0.7, 0.0), 1.0, 3.0)
     return vis.save(png)
+
+
+def _skeleton(vis, robot, q) -> None:
+    """Draw a stick figure (joint origins joined along the tree) through the links that have
+    no visual geometry (e.g. a description shipped without its meshes), so the arm still shows."""
+    from .urdf_visuals import link_poser
+
+    urdf = robot.get_urdf()
+    bare = {l.name for l in urdf.links if not getattr(l, "visuals", None) and getattr(l, "visual", None) is None}
+    missing = {l.name for l in urdf.links for v in (getattr(l, "visuals", None) or [])
+               if getattr(getattr(v, "geometry", None), "filename", None) and not _mesh_found(robot, v)}
+    without = bare | missing
+    if not without:
+        return
+    poses = link_poser(robot, robot.link_names)(q)
+    for j in urdf.joints:
+        if j.child in without or j.parent in without:
+            a, b = poses[j.parent][:3, 3], poses[j.child][:3, 3]
+            if np.linalg.norm(b - a) > 1e-6:
+                vis.polyline(np.column_stack([a, b]), (0.35, 0.35, 0.4), 1.0, 6.0)
+            vis.sphere(0.02, b.tolist(), rgb=(0.2, 0.2, 0.25), alpha=1.0)
+
+
+def _mesh_found(robot, visual) -> bool:
+    from .urdf_visuals import resolve_mesh_filename
+
+    try:
+        return resolve_mesh_filename(visual.geometry.filename, robot.get_urdf_dirname())[0] is not None
+    except Exception:
+        return False
 
 
 def show_plan(robot, Q=None, t=None, obstacles=None, paths=None, png: Optional[str] = "plan.png",
