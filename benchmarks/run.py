@@ -38,7 +38,7 @@ OURS_VENV = ROOT / ".venv"
 
 GROUPS = ("fig8", "tracik", "long_horizon", "mpc")
 FIG8_SOLVERS = ("slsqp", "ipopt", "sqpmethod", "fast")
-LH_SOLVERS = ("ipopt", "fast")
+LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for long horizons
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
 
 

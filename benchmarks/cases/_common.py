@@ -84,9 +84,23 @@ SQP_FAST = {
     "print_time": False,
 }
 
-# One entry per problem class: a QP (quadratic cost, linear constraints) goes to
-# DAQP, anything else to SQP with DAQP; both through the one-call fast path.
+SQP_FAST_QRQP = {
+    "qpsol": "qrqp",
+    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+    "print_iteration": False,
+    "print_header": False,
+    "print_status": False,
+    "print_time": False,
+}
+
+# One entry per problem class, through the one-call compiled fast path: a QP
+# (quadratic cost, linear constraints) goes to DAQP; the fig-8 NLP (indefinite
+# Hessian from the manipulability term) to SQP over DAQP with a regularised
+# Hessian; the MPC NLP (convex cost with a singular Hessian, which DAQP
+# rejects) to SQP over qrqp, whose loop is generated as C as well.
 FAST_CONFIG = {
+    "mpc": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST_QRQP],
+            "setup_kwargs": {"fast": True, "compile": True}},
     "qp": {"class": "CasADiSolver", "setup_args": ["daqp", {}], "setup_kwargs": {"fast": True, "compile": True}},
     "nlp": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST],
             "setup_kwargs": {"fast": True, "compile": True}},
@@ -98,7 +112,7 @@ def fast_config() -> dict:
     return json.loads(env) if env else FAST_CONFIG
 
 
-def make_solver(optas, opt, name: str, ipopt_options: dict | None = None):
+def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: str | None = None):
     """Build and set up a solver for the built problem ``opt``.
 
     Returns ``(solver, description)``.  Raises NotAvailable when the
@@ -117,7 +131,9 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None):
         )
     if name == "fast":
         cfg = fast_config()
-        if "qp" in cfg:
+        if case is not None and case in cfg:
+            cfg = cfg[case]
+        elif "qp" in cfg:
             is_qp = getattr(opt, "is_cost_quadratic", lambda: False)() and \
                 getattr(opt, "is_constraints_linear", lambda: False)()
             cfg = cfg["qp" if is_qp else "nlp"]

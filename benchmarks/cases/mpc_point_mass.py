@@ -68,7 +68,7 @@ def body(args):
     builder.add_cost_term("min_dy", args.w_dy * optas.sumsqr(dY))
     opt = builder.build()
     t1 = time.perf_counter()
-    solver, desc = C.make_solver(optas, opt, args.solver)
+    solver, desc = C.make_solver(optas, opt, args.solver, case="mpc")
     t2 = time.perf_counter()
 
     y = np.array([-1.0, 0.0])
