@@ -9,7 +9,7 @@ Each control cycle solves, for the next joint configuration qF,
     with qd = (qF - qc)/dt,
 
 and warm starts from the previous solution.  The target moves along
-pg(t) = p0 + 0.2*[0, sin t, sin(t)/2].  Timed per cycle: the two reset calls
+pg(t) = p0 + 0.2*[0, sin t, sin(t/2)].  Timed per cycle: the two reset calls
 plus solve().  Uses only the public optas API.
 
     python benchmarks/cases/fig8_ik.py --solver slsqp --manip 0 --cycles 2000 --json out.json
@@ -29,7 +29,7 @@ import _common as C  # noqa: E402
 def target(p0, t):
     import numpy as np
 
-    return np.asarray(p0).flatten() + 0.2 * np.array([0.0, math.sin(t), 0.5 * math.sin(t)])
+    return np.asarray(p0).flatten() + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
 
 
 def body(args):

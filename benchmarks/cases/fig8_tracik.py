@@ -73,7 +73,7 @@ def body(args):
     cycle_s, cpu_s, err, ang, solved = [], [], [], [], []
     for k in range(1, args.cycles + 1):
         t = k * dt
-        pt = p0 + 0.2 * np.array([0.0, math.sin(t), 0.5 * math.sin(t)])
+        pt = p0 + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
         c = time.process_time()
         s = time.perf_counter()
         r = ik.ik(pt, R0, seed_jnt_values=q)

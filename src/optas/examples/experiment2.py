@@ -6,7 +6,7 @@ Every cycle (dt = 0.01 s) one small problem gives the next configuration
 angular velocity within ``tol`` per axis; joint limits hold; the cost is
 ``‖q − qc‖²``, optionally minus the manipulability ``sqrt(det(J Jᵀ))``. Each
 solve is warm started from the previous solution. The target is
-``p0 + 0.2·[0, sin t, sin t / 2]``. Each available solver runs the same loop;
+``p0 + 0.2·[0, sin t, sin(t/2)]`` (t in s: a figure of eight over 4π s). Each available solver runs the same loop;
 TracIK (``pip install pytracik``), asked for the full 6-D pose, is the reference.
 Tracking errors are measured with PyBullet's forward kinematics.
 
@@ -90,7 +90,7 @@ def _has(name: str) -> bool:
 
 def target(p0: np.ndarray, t: float) -> np.ndarray:
     """Figure-of-eight target (m) at time ``t`` (s)."""
-    return p0 + 0.2 * np.array([0.0, math.sin(t), 0.5 * math.sin(t)])
+    return p0 + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
 
 
 def track(solver, name: str, q0: np.ndarray, p0: np.ndarray, cycles: int, label: str) -> Dict[str, np.ndarray]:
@@ -212,7 +212,8 @@ def plot(results: dict, targets: np.ndarray, lo: np.ndarray, up: np.ndarray, out
     """Solve-time histograms, the end-effector path against the target, joints against limits."""
     plt = C.pyplot(gui)
     files = []
-    colors = {"tracik": "tab:red", "slsqp": "tab:blue", "ipopt": "tab:orange", "sqpmethod": "tab:green"}
+    colors = {"tracik": "tab:red", "slsqp": "tab:blue", "ipopt": "tab:orange", "sqpmethod": "tab:green",
+              "fast": "tab:purple"}
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, manip in zip(axes, (False, True)):
         for (solver, m), r in results.items():
