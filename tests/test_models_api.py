@@ -6,6 +6,7 @@ Names and limits are checked against the URDF parsed independently with
 
 from __future__ import annotations
 
+import os
 import sys
 import xml.etree.ElementTree as ET
 
@@ -397,7 +398,7 @@ def test_error_unknown_link_and_joint_names():
     assert "'lbr_iiwa_joint_9'" in str(e.value) and "'lbr_iiwa_joint_" in str(e.value)
     with pytest.raises(UnknownNameError, match="'lbr_iiwa_joint_2'"):
         robot.get_actuated_joint_index("lbr_iiwa_joint_22")
-    with pytest.raises(ValueError, match="'x', 'y' or 'z'"):
+    with pytest.raises(ValueError, match="'x', 'y', 'z' or a"):
         robot.get_global_link_axis("lbr_iiwa_link_7", q, "w")
 
 
@@ -438,3 +439,31 @@ def test_error_mimic_of_unknown_joint():
         <limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="jx"/></joint></robot>"""
     with pytest.raises(UnknownNameError, match="'jx'"):
         optas.RobotModel(urdf_string=urdf)
+
+
+def test_deprecated_names_forward_with_a_warning():
+    import pybullet_data
+
+    robot = optas.RobotModel(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"))
+    q = np.linspace(0.1, 0.7, robot.ndof)
+    tip = robot.link_names[-1]
+    with pytest.warns(DeprecationWarning, match="get_global_link_linear_jacobian"):
+        old = robot.get_global_linear_jacobian(tip, q)
+    np.testing.assert_allclose(old.full(), robot.get_global_link_geometric_jacobian(tip, q).full()[:3], atol=1e-12)
+    with pytest.warns(DeprecationWarning):
+        f = robot.get_global_angular_geometric_jacobian_function(tip)
+    np.testing.assert_allclose(f(q).full(), robot.get_global_link_geometric_jacobian(tip, q).full()[3:], atol=1e-12)
+
+
+def test_link_axis_as_a_direction_in_the_link_frame():
+    import pybullet_data
+
+    robot = optas.RobotModel(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"))
+    q = np.linspace(-0.5, 0.5, robot.ndof)
+    tip = robot.link_names[-1]
+    R = robot.get_global_link_rotation(tip, q).full()
+    d = np.array([1.0, 2.0, -2.0])
+    np.testing.assert_allclose(robot.get_global_link_axis(tip, q, d).full().ravel(), R @ d / 3.0, atol=1e-12)
+    np.testing.assert_allclose(robot.get_global_link_axis(tip, q, "y").full().ravel(), R[:, 1], atol=1e-12)
+    with pytest.raises(ValueError, match="axis"):
+        robot.get_global_link_axis(tip, q, [0.0, 0.0, 0.0])

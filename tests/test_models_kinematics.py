@@ -229,12 +229,20 @@ def test_function_twins_mapped_and_numpy(setup):
     # the plain methods also evaluate column by column
     np.testing.assert_allclose(robot.get_global_link_position(tip, Q).full(), fpos(Q).full(), atol=TOL)
 
+    # Matrix quantities over several columns: a list, one matrix per column (the published contract).
     fT = robot.get_global_link_transform_function(tip, n=n)
-    np.testing.assert_allclose(fT(Q).full(), np.hstack([r[0] for r in refs]), atol=TOL)
+    for got, r in zip(fT(Q), refs):
+        np.testing.assert_allclose(got.full(), r[0], atol=TOL)
     fJ = robot.get_global_link_geometric_jacobian_function(tip, n=n)
-    np.testing.assert_allclose(fJ(Q).full(), np.hstack([r[1] for r in refs]), atol=TOL)
+    for got, r in zip(fJ(Q), refs):
+        np.testing.assert_allclose(got.full(), r[1], atol=TOL)
     fTb = robot.get_link_transform_function(tip, base, n=n)
-    np.testing.assert_allclose(fTb(Q).full(), np.hstack([r[2] for r in refs]), atol=TOL)
+    for got, r in zip(fTb(Q), refs):
+        np.testing.assert_allclose(got.full(), r[2], atol=TOL)
+    direct = robot.get_global_link_transform(tip, Q)
+    assert isinstance(direct, list) and len(direct) == n
+    for got, r in zip(direct, refs):
+        np.testing.assert_allclose(got.full(), r[0], atol=TOL)
 
     q0 = configs[0]
     fp_np = robot.get_global_link_position_function(tip, numpy_output=True)
@@ -247,7 +255,9 @@ def test_function_twins_mapped_and_numpy(setup):
     fq_np = robot.get_link_quaternion_function(tip, base, numpy_output=True)
     assert _same_up_to_sign(fq_np(q0), ref.pin.Quaternion(refs[0][2][:3, :3]).coeffs()) < TOL
     fR_np = robot.get_global_link_rotation_function(tip, n=n, numpy_output=True)
-    np.testing.assert_allclose(fR_np(Q), np.hstack([r[0][:3, :3] for r in refs]), atol=TOL)
+    for got, r in zip(fR_np(Q), refs):
+        assert isinstance(got, np.ndarray)
+        np.testing.assert_allclose(got, r[0][:3, :3], atol=TOL)
 
 
 def test_symbolic_input_gives_same_numbers(setup):

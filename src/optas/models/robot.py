@@ -385,11 +385,14 @@ class RobotModel(Model):
                 cs.atan2(R[1, 0], R[0, 0]),
             )
         if kind == "axis":
+            R = self._expression("rotation", link, base)
             if isinstance(extra, str):
                 if extra not in _AXES:
-                    raise ValueError(f"axis must be 'x', 'y' or 'z', got {extra!r}")
-                return self._expression("rotation", link, base)[:, _AXES[extra]]
-            raise ValueError(f"axis must be 'x', 'y' or 'z', got {extra!r}")
+                    raise ValueError(f"axis must be 'x', 'y', 'z' or a 3-vector in the link frame, got {extra!r}")
+                return R[:, _AXES[extra]]
+            # A direction given in the link frame (normalised), as a hashable tuple (see _axis_key).
+            a = np.asarray(extra, dtype=float)
+            return R @ cs.DM(a / np.linalg.norm(a))
         if kind == "geometric_jacobian":
             J = k.geometric_jacobian(link)
             if base is None:
@@ -412,6 +415,8 @@ class RobotModel(Model):
         raise ValueError(f"unknown kinematic quantity {kind!r}")
 
     def _function(self, kind: str, link: str, base: Optional[str] = None, extra=None) -> cs.Function:
+        if kind == "axis":
+            extra = _axis_key(extra)
         key = (kind, link, base, extra)
         f = self._functions.get(key)
         if f is None:
@@ -439,22 +444,32 @@ class RobotModel(Model):
         return arr
 
     def _evaluate(self, kind: str, link: str, q, base: Optional[str] = None, extra=None):
+        """Evaluate at ``q``; for several columns, vectors are stacked side by side and matrices
+        (transforms, rotations, Jacobians) come as a list, one per column (the published contract)."""
         f = self._function(kind, link, base, extra)
         q = self._as_joint_array(q)
         n = q.shape[1]
-        return f(q) if n == 1 else f.map(n)(q)
+        if n == 1:
+            return f(q)
+        if kind in _VECTOR_KINDS:
+            return f.map(n)(q)
+        return [f(q[:, i]) for i in range(n)]
 
     def _public_function(self, kind: str, link: str, base: Optional[str], extra, n: int,
                          numpy_output: bool):
         f = self._function(kind, link, base, extra)
         if n > 1:
-            f = f.map(n)
+            # Vectors: one mapped Function (columns side by side); matrices: a list per column.
+            f = f.map(n) if kind in _VECTOR_KINDS else PerColumnFunction(f, n)
         if not numpy_output:
             return f
         flatten = kind in _VECTOR_KINDS and n == 1
 
         def numpy_function(q):
-            out = np.asarray(f(self._as_joint_array(q)).full())
+            out = f(self._as_joint_array(q))
+            if isinstance(out, list):
+                return [np.asarray(o.full()) for o in out]
+            out = np.asarray(out.full())
             return out.flatten() if flatten else out
 
         return numpy_function
@@ -681,6 +696,83 @@ class RobotModel(Model):
         """Joint accelerations (ndof×1) produced by torques ``tau``: M⁻¹ (τ − C qd − g)."""
         return self._dyn().forward_dynamics(self._as_joint_array(q, "q"), self._as_joint_array(qd, "qd"),
                                             self._as_joint_array(tau, "tau"), gravity)
+
+
+class PerColumnFunction:
+    """``Q (ndof×n) →`` a list of n matrices, the wrapped ``casadi.Function`` applied per column.
+
+    What a ``*_function(link, n=n)`` of a matrix quantity (transform, rotation,
+    Jacobian) returns for ``n > 1``; ``function`` is the single-column Function.
+    """
+
+    def __init__(self, function: cs.Function, n: int):
+        self.function = function
+        self.n = int(n)
+
+    def __call__(self, Q) -> list:
+        Q = Q if isinstance(Q, (cs.DM, cs.SX, cs.MX)) else cs.DM(np.asarray(Q, dtype=float))
+        if Q.shape[1] != self.n:
+            raise ShapeError(f"{self.function.name()}: expected {self.n} columns (n={self.n}), got shape {Q.shape}")
+        return [self.function(Q[:, i]) for i in range(self.n)]
+
+    def size_in(self, i: int):
+        return self.function.size_in(i)
+
+    def size_out(self, i: int):
+        return self.function.size_out(i)
+
+    def size1_in(self, i: int) -> int:
+        return self.function.size1_in(i)
+
+    def size1_out(self, i: int) -> int:
+        return self.function.size1_out(i)
+
+    def size2_in(self, i: int) -> int:
+        return self.function.size2_in(i)
+
+    def size2_out(self, i: int) -> int:
+        return self.function.size2_out(i)
+
+
+def _axis_key(axis):
+    """``'x'``/``'y'``/``'z'``, or a 3-vector as a hashable tuple of floats."""
+    if isinstance(axis, str):
+        return axis
+    a = np.asarray(cs.DM(axis).full() if isinstance(axis, cs.DM) else axis, dtype=float).ravel()
+    if a.size != 3 or not np.all(np.isfinite(a)) or not np.linalg.norm(a) > 0:
+        raise ValueError(f"axis must be 'x', 'y', 'z' or a non-zero 3-vector in the link frame, got {axis!r}")
+    return tuple(float(v) for v in a)
+
+
+def _deprecated(old: str, new: str):
+    """A method ``old`` that warns and forwards to ``new`` (names of the published package's older releases)."""
+
+    def method(self, *args, **kwargs):
+        import warnings
+
+        warnings.warn(f"RobotModel.{old} is deprecated; use RobotModel.{new}", DeprecationWarning, stacklevel=2)
+        return getattr(self, new)(*args, **kwargs)
+
+    method.__name__ = old
+    method.__doc__ = f"Deprecated name of :meth:`{new}`."
+    return method
+
+
+_DEPRECATED_NAMES = {
+    "get_global_geometric_jacobian": "get_global_link_geometric_jacobian",
+    "get_global_analytical_jacobian": "get_global_link_analytical_jacobian",
+    "get_geometric_jacobian": "get_link_geometric_jacobian",
+    "get_analytical_jacobian": "get_link_analytical_jacobian",
+    "get_global_linear_jacobian": "get_global_link_linear_jacobian",
+    "get_linear_jacobian": "get_link_linear_jacobian",
+    "get_global_angular_geometric_jacobian": "get_global_link_angular_geometric_jacobian",
+    "get_global_angular_analytical_jacobian": "get_global_link_angular_analytical_jacobian",
+    "get_angular_geometric_jacobian": "get_link_angular_geometric_jacobian",
+    "get_angular_analytical_jacobian": "get_link_angular_analytical_jacobian",
+}
+for _old, _new in _DEPRECATED_NAMES.items():
+    setattr(RobotModel, _old, _deprecated(_old, _new))
+    setattr(RobotModel, f"{_old}_function", _deprecated(f"{_old}_function", f"{_new}_function"))
 
 
 def _list3(v) -> List[float]:
