@@ -207,7 +207,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--hz", type=float, default=50.0, help="controller rate in Hz (default 50)")
     parser.add_argument("--verbose", action="store_true", help="show the nodes' logs")
     args = parser.parse_args(argv)
-    return run(args.duration, args.gui, args.hz, args.verbose)
+    try:
+        return run(args.duration, args.gui, args.hz, args.verbose)
+    except KeyboardInterrupt:  # run() has stopped its processes in its finally block
+        print("optas ros-demo: interrupted; everything it started is stopped", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
