@@ -78,6 +78,7 @@ SQP_FAST = {
     "qpsol": "daqp",
     "qpsol_options": {"error_on_fail": False},
     "convexify_strategy": "regularize",  # the manipulability term makes the Hessian indefinite
+    "tol_du": 1e-5,  # stationarity to 1e-5 (constraints stay at 1e-14); 1e-6 stalls 2 of 2000 cycles at 1.15e-6
     "print_iteration": False,
     "print_header": False,
     "print_status": False,

@@ -71,7 +71,9 @@ def fastest(opt):
     term makes the cost nonconvex."""
     if opt.is_cost_quadratic() and opt.is_constraints_linear():
         return optas.CasADiSolver(opt).setup("daqp", fast=True, compile=True)
-    options = C.sqp_quiet(qpsol="daqp", qpsol_options={"error_on_fail": False}, convexify_strategy="regularize")
+    # Stationarity to 1e-5: with 1e-6, 2 of 2000 cycles stall at 1.15e-6 with a zero step.
+    options = C.sqp_quiet(qpsol="daqp", qpsol_options={"error_on_fail": False}, convexify_strategy="regularize",
+                          tol_du=1e-5)
     return optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
 
 
