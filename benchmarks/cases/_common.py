@@ -74,25 +74,18 @@ SQP_QUIET = {
 # Under a package that does not accept the configuration (the published
 # pyoptas has no compile option: ``setup`` raises TypeError), the case is
 # reported as "n/a" with the error text, never as a crash.
+_SQP_SILENT = {"print_iteration": False, "print_header": False, "print_status": False, "print_time": False}
+
 SQP_FAST = {
     "qpsol": "daqp",
     "qpsol_options": {"error_on_fail": False},
     "convexify_strategy": "regularize",  # the manipulability term makes the Hessian indefinite
     "tol_du": 1e-5,  # stationarity to 1e-5 (constraints stay at 1e-14); 1e-6 stalls 2 of 2000 cycles at 1.15e-6
-    "print_iteration": False,
-    "print_header": False,
-    "print_status": False,
-    "print_time": False,
+    **_SQP_SILENT,
 }
 
-SQP_FAST_QRQP = {
-    "qpsol": "qrqp",
-    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
-    "print_iteration": False,
-    "print_header": False,
-    "print_status": False,
-    "print_time": False,
-}
+# SQP over qrqp as in SQP_QUIET, but failures must surface (the fast path checks them).
+SQP_FAST_QRQP = {k: v for k, v in SQP_QUIET.items() if k != "error_on_fail"}
 
 # One entry per problem class, through the one-call compiled fast path: a QP
 # (quadratic cost, linear constraints) goes to DAQP; the fig-8 NLP (indefinite
