@@ -32,7 +32,7 @@ def chromium() -> str:
     pytest.fail("headless Chromium is missing: run `bash scripts/system-deps.sh` (Debian package chromium)")
 
 
-def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3) -> np.ndarray:
+def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3, budget_ms: int = 6000) -> np.ndarray:
     """Headless screenshot of ``url``. Chromium's virtual-time run now and then never
     settles on a page with a live websocket, so a hung run is killed (its whole process
     group) and tried again."""
@@ -45,7 +45,7 @@ def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3) -> np.nd
     for attempt in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
             cmd = [chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
-                   f"--window-size={size[0]},{size[1]}", "--virtual-time-budget=6000", url]
+                   f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}", url]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                     start_new_session=True)
             try:
@@ -59,6 +59,12 @@ def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3) -> np.nd
             return np.asarray(Image.open(out).convert("RGB")).astype(int)
         errors.append(f"attempt {attempt + 1}: exit {proc.returncode}: {stderr[-1500:]}")
     pytest.fail("Chromium wrote no screenshot: " + " | ".join(errors))
+
+
+def _without_notice(img: np.ndarray) -> np.ndarray:
+    scene = img.copy()
+    scene[:200, :330] = 255  # blank viser's (orange-striped) "software WebGL" notice, top left
+    return scene
 
 
 def orange_pixels(img: np.ndarray) -> int:
@@ -86,11 +92,14 @@ def test_browser_view_shows_the_robot_and_plan(tmp_path):
         html = urllib.request.urlopen(view.url, timeout=10).read().decode("utf-8", "replace")
         assert "<script" in html and "https://" not in html  # self-contained page: nothing from the internet
         view.set_time(1.0)  # the plan is playable: halfway through
-        img = screenshot(view.url, tmp_path / "view.png")
+        # On a loaded machine the page may not have drawn the scene yet when Chromium's
+        # virtual time runs out (a blank white shot): look again with a longer budget.
+        for budget in (6000, 12000, 20000):
+            img = screenshot(view.url, tmp_path / "view.png", budget_ms=budget)
+            if orange_pixels(_without_notice(img)) > 300:
+                break
     finally:
         view.stop()
-    scene = img.copy()
-    scene[:200, :330] = 255  # blank viser's (orange-striped) "software WebGL" notice, top left
-    assert orange_pixels(scene) > 300, "the robot's orange links are not on the page"
+    assert orange_pixels(_without_notice(img)) > 300, "the robot's orange links are not on the page"
     # Background (light) dominates, the scene is not blank.
     assert (np.abs(img - img[5, 5]).sum(axis=2) > 40).mean() > 0.03
