@@ -1,9 +1,10 @@
 """The solver base class: seeds and parameters by label, results by label.
 
 A backend subclasses :class:`Solver` and implements :meth:`Solver.setup`
-(returns ``self``), :meth:`Solver._solve` (returns the optimal stacked ``x`` as
-a NumPy vector), :meth:`Solver.stats`, :meth:`Solver.did_solve` and
-:meth:`Solver.number_of_iterations`. Everything else — label lookup, shape
+(returns ``self``) and :meth:`Solver._solve` (returns the optimal stacked ``x``
+as a NumPy vector, leaving the backend's status in ``self._stats`` with a
+``success`` flag); :meth:`Solver.stats`, :meth:`Solver.did_solve` and
+:meth:`Solver.number_of_iterations` read that dict and may be overridden. Everything else — label lookup, shape
 checks, the result dict, interpolation, constraint reports — lives here and
 works through index slices precomputed once at construction.
 """
@@ -81,6 +82,7 @@ class Solver(abc.ABC):
         self._output_dm_plan = [(label, idx.ravel(order="F"), cs.Sparsity.dense(*idx.shape))
                                 for label, idx in self._output_plan]
         self._x_opt: Optional[np.ndarray] = None
+        self._stats: dict = {}
         self._is_setup = False
 
     # -------------------------------------------------------------- problem type
@@ -222,17 +224,24 @@ class Solver(abc.ABC):
     def _solve(self) -> np.ndarray:
         """Solve with ``self._x0`` and ``self._p``; return the optimal stacked ``x``."""
 
-    @abc.abstractmethod
+    #: key of the iteration count in :attr:`_stats` (backends name it differently)
+    iterations_key: str = "iter_count"
+
     def stats(self) -> dict:
-        """Backend statistics of the last solve (its status among them)."""
+        """Backend statistics of the last solve; ``success`` and ``return_status`` are always there.
 
-    @abc.abstractmethod
+        A backend fills ``self._stats`` in :meth:`_solve`; override for anything more.
+        """
+        return self._stats
+
     def did_solve(self) -> bool:
-        """True when the last solve succeeded."""
+        """True when the last solve succeeded (``stats()["success"]``)."""
+        return bool(self._stats.get("success", False))
 
-    @abc.abstractmethod
     def number_of_iterations(self) -> int:
-        """Iterations of the last solve."""
+        """Iterations of the last solve (``-1`` when the backend does not report them)."""
+        it = self._stats.get(self.iterations_key)
+        return int(it) if it is not None else -1
 
     # ------------------------------------------------------------ evaluation
 

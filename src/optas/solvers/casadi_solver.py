@@ -218,15 +218,3 @@ class CasADiSolver(Solver):
         else:
             self._lam_x = self._lam_g = None  # multipliers of a failed solve are no warm start
         return out["x"].full().flatten()
-
-    def stats(self) -> dict:
-        """CasADi's statistics of the last solve (``success``, ``return_status``, ``iter_count``, timings)."""
-        return self._stats
-
-    def did_solve(self) -> bool:
-        """True when the plugin reported success on the last solve."""
-        return bool(self._stats.get("success", False))
-
-    def number_of_iterations(self) -> int:
-        """Iterations of the last solve (``-1`` when the plugin does not report them)."""
-        return int(self._stats.get("iter_count", -1))

@@ -38,6 +38,8 @@ def _import_cvxopt():
 class CVXOPTSolver(Solver):
     """Solve a QP (quadratic cost, linear constraints, continuous variables) with ``cvxopt.solvers.qp``."""
 
+    iterations_key = "iterations"
+
     @classmethod
     def unsupported_reason(cls, opt: Optimization) -> Optional[str]:
         """CVXOPT takes quadratic costs with linear constraints only."""
@@ -117,16 +119,3 @@ class CVXOPTSolver(Solver):
             self._stats["success"] = False
             return self._x0.copy()
         return np.array(x).flatten()
-
-    def stats(self) -> dict:
-        """CVXOPT's result of the last solve: ``status`` ('optimal', 'unknown', ...), ``iterations``, gaps."""
-        return self._stats
-
-    def did_solve(self) -> bool:
-        """True when CVXOPT's status was 'optimal'."""
-        return bool(self._stats.get("success", False))
-
-    def number_of_iterations(self) -> int:
-        """Interior-point iterations of the last solve."""
-        it = self._stats.get("iterations")
-        return int(it) if it is not None else -1

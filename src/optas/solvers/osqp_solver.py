@@ -45,6 +45,8 @@ class OSQPSolver(Solver):
     Variable bounds become identity rows of ``A``; an equality is a row with ``l = u``.
     """
 
+    iterations_key = "iter"
+
     @classmethod
     def unsupported_reason(cls, opt: Optimization) -> Optional[str]:
         """OSQP takes quadratic costs with linear constraints only (never drops a constraint)."""
@@ -131,15 +133,3 @@ class OSQPSolver(Solver):
             return self._x0.copy() if r.x is None or not np.all(np.isfinite(r.x)) else np.array(r.x)
         self._y = np.array(r.y)
         return np.array(r.x)
-
-    def stats(self) -> dict:
-        """OSQP's info of the last solve: ``status`` text, ``status_val``, ``iter``, ``obj_val``, residuals, times."""
-        return self._stats
-
-    def did_solve(self) -> bool:
-        """True when OSQP's status was 'solved' (not 'solved inaccurate', not infeasible)."""
-        return bool(self._stats.get("success", False))
-
-    def number_of_iterations(self) -> int:
-        """ADMM iterations of the last solve."""
-        return int(self._stats.get("iter", -1))

@@ -64,6 +64,8 @@ class _CachedEval:
 class ScipyMinimizeSolver(Solver):
     """Solve with ``scipy.optimize.minimize``."""
 
+    iterations_key = "nit"
+
     @classmethod
     def unsupported_reason(cls, opt: Optimization) -> Optional[str]:
         """SciPy's minimisers are continuous: integer variables are refused."""
@@ -263,16 +265,3 @@ class ScipyMinimizeSolver(Solver):
     def _fail(self, status: str) -> np.ndarray:
         self._stats = {"success": False, "message": status, "return_status": status, "nit": 0}
         return self._x0.copy()
-
-    def stats(self) -> dict:
-        """SciPy's ``OptimizeResult`` of the last solve as a dict (``success``, ``status``, ``message``, ``nit``, ...)."""
-        return self._stats
-
-    def did_solve(self) -> bool:
-        """SciPy's ``success`` flag (and, with constraints, that they hold at the returned point)."""
-        return bool(self._stats.get("success", False))
-
-    def number_of_iterations(self) -> int:
-        """Iterations of the last solve (``nit``; ``-1`` when the method does not report them)."""
-        nit = self._stats.get("nit")
-        return int(nit) if nit is not None else -1
