@@ -319,10 +319,6 @@ class Optimization:
             return cs.Function("qp", [self.p], [2 * P, q, A, lba, uba], ["p"], ["H", "h", "A", "lba", "uba"])
         return self._cached(f"qp_rows={bounds_as_rows}", make)
 
-    def qp_is_equality_row(self) -> np.ndarray:
-        """Equality mask of the rows of :meth:`qp_function`'s ``A`` (bounds rows: lbx == ubx is decided at run time)."""
-        return np.concatenate([self.is_equality_row[: self.nlin], np.zeros(int(self.bounded.sum()), dtype=bool)])
-
     # --------------------------------------------------------------- evaluation
 
     def violations_function(self) -> cs.Function:
