@@ -716,21 +716,27 @@ class PerColumnFunction:
         return [self.function(Q[:, i]) for i in range(self.n)]
 
     def size_in(self, i: int):
+        """Shape of input ``i`` of the single-column Function."""
         return self.function.size_in(i)
 
     def size_out(self, i: int):
+        """Shape of output ``i`` (one column's matrix)."""
         return self.function.size_out(i)
 
     def size1_in(self, i: int) -> int:
+        """Rows of input ``i``."""
         return self.function.size1_in(i)
 
     def size1_out(self, i: int) -> int:
+        """Rows of output ``i``."""
         return self.function.size1_out(i)
 
     def size2_in(self, i: int) -> int:
+        """Columns of input ``i``."""
         return self.function.size2_in(i)
 
     def size2_out(self, i: int) -> int:
+        """Columns of output ``i``."""
         return self.function.size2_out(i)
 
 
