@@ -148,26 +148,82 @@ def test_compile_needs_fast():
         optas.CasADiSolver(opt).setup("daqp", compile=True)
 
 
-def test_compiled_nlp_derivatives_match_and_are_cached():
-    # Constrained Rosenbrock (analytic optimum on the unit-ish circle checked against IPOPT, plain).
+SQP_QUIET = {"qpsol": "qrqp", "print_time": 0, "print_iteration": False, "print_header": False,
+             "print_status": False, "qpsol_options": {"print_iter": False, "print_header": False}}
+
+
+@pytest.mark.parametrize("plugin,options,compiled_options", [
+    ("ipopt", {"print_time": 0, "ipopt.print_level": 0, "ipopt.sb": "yes"}, ["grad_f", "hess_lag", "jac_g"]),
+    ("sqpmethod", SQP_QUIET, ["hess_lag", "jac_fg"]),
+    # a quasi-Newton Hessian: the plugin builds no Hessian, so none is compiled
+    ("sqpmethod", {**SQP_QUIET, "hessian_approximation": "limited-memory"}, ["jac_fg"]),
+    # a plugin without derivative options: it differentiates the compiled function's jac_ externals
+    ("blocksqp", {"print_time": 0, "print_header": False, "print_iteration": False}, []),
+])
+def test_compiled_nlp_derivatives_match_and_are_cached(plugin, options, compiled_options):
+    # Constrained Rosenbrock: the optimum is (a, a²) when it lies inside the disc, on its edge otherwise.
     builder = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
     y = builder.get_model_state("m", 0)
     a = builder.add_parameter("a")
     builder.add_cost_term("rosenbrock", (a - y[0]) ** 2 + 100 * (y[1] - y[0] ** 2) ** 2)
     builder.add_leq_inequality_constraint("disc", optas.sumsqr(y), 1.5)
     opt = builder.build()
-    quiet = {"print_time": 0, "ipopt.print_level": 0, "ipopt.sb": "yes"}
-    plain = optas.CasADiSolver(opt).setup("ipopt", quiet)
-    compiled = optas.CasADiSolver(opt).setup("ipopt", quiet, fast=True, compile=True)
+    compiled_nlp = codegen.compiled_nlp(opt.x, opt.p, opt.cost, opt.g, plugin, options)
+    assert sorted(compiled_nlp.options) == compiled_options
+    plain = optas.CasADiSolver(opt).setup(plugin, options)
+    compiled = optas.CasADiSolver(opt).setup(plugin, options, fast=True, compile=True)
     assert compiled._fast.compiled == "problem functions"
     libraries = sorted(codegen.cache_dir().glob("optas_nlp_*.so"))
     assert len(libraries) == 1
     for value in (1.0, 1.2, 0.3):
         for solver in (plain, compiled):
             solver.reset_parameters({"a": value})
-            solver.reset_initial_seed({"m/y": [0.0, 0.0]})
-        np.testing.assert_allclose(compiled.solve()["m/y"].full().ravel(), plain.solve()["m/y"].full().ravel(),
-                                   atol=1e-7)
+            solver.reset_initial_seed({"m/y": [0.5, 0.5]})
+        y_compiled = compiled.solve()["m/y"].full().ravel()
+        np.testing.assert_allclose(y_compiled, plain.solve()["m/y"].full().ravel(), atol=1e-7)
         assert compiled.did_solve() and plain.did_solve()
-    optas.CasADiSolver(opt).setup("ipopt", quiet, fast=True, compile=True)
+        if value == 0.3:
+            np.testing.assert_allclose(y_compiled, [0.3, 0.09], atol=1e-5)
+        else:
+            assert np.sum(y_compiled**2) == pytest.approx(1.5, abs=1e-6)
+    optas.CasADiSolver(opt).setup(plugin, options, fast=True, compile=True)
     assert sorted(codegen.cache_dir().glob("optas_nlp_*.so")) == libraries  # cached: nothing rebuilt
+
+
+def test_compiled_manipulability_ik_tracks_like_the_plain_path():
+    # The fig-8 step with the manipulability term: its compiled Hessian steers the SQP exactly as
+    # the interpreted one does, and IPOPT on the same problem lands on the same path.
+    robot = optas.RobotModel(urdf_filename=str(kuka_lwr()), time_derivs=[0])
+    name = robot.get_name()
+    builder = optas.OptimizationBuilder(T=1, robots=[robot])
+    qc = builder.add_parameter("qc", robot.ndof)
+    pg = builder.add_parameter("pg", 3)
+    q = builder.get_model_state(name, t=0)
+    qd = (q - qc) / DT
+    p = robot.get_global_link_position(EE, qc) + DT * robot.get_global_link_linear_jacobian(EE, qc) @ qd
+    builder.add_cost_term("min_qd", optas.sumsqr(qc - q))
+    J = robot.get_global_link_geometric_jacobian(EE, q)
+    builder.add_cost_term("manipulability", -optas.sqrt(optas.det(J @ J.T)))
+    builder.add_leq_inequality_constraint("pos", (p - pg) ** 2, TOL**2)
+    builder.enforce_model_limits(name)
+    opt = builder.build()
+    options = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
+               "convexify_strategy": "regularize", "tol_du": 1e-5}
+    fast = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
+    plain = optas.CasADiSolver(opt).setup("sqpmethod", options)
+    q_fast = track(fast, robot, 30)
+    np.testing.assert_allclose(q_fast, track(plain, robot, 30), atol=1e-8)
+    ipopt = optas.CasADiSolver(opt).setup("ipopt", {"print_time": 0, "ipopt.print_level": 0, "ipopt.sb": "yes"})
+    np.testing.assert_allclose(q_fast, track(ipopt, robot, 30), atol=1e-4)
+
+
+def test_native_code_is_keyed_by_the_cpu(monkeypatch):
+    flags = codegen.nlp_flags()
+    assert codegen.find_compiler() is not None and codegen.NATIVE_FLAG in flags  # gcc here takes it
+    x = optas.SX.sym("x")
+    f = optas.Function("f", [x], [x + 1])
+    key = codegen.function_hash(f, flags)
+    portable = codegen.function_hash(f, codegen.DEFAULT_FLAGS)
+    monkeypatch.setattr(codegen, "_cpu_identity", lambda: "another cpu")
+    assert codegen.function_hash(f, flags) != key
+    assert codegen.function_hash(f, codegen.DEFAULT_FLAGS) == portable  # portable code is not CPU-specific

@@ -13,6 +13,7 @@ def test_version_and_casadi_names():
     import optas
 
     assert isinstance(optas.__version__, str)
-    for name in ("SX", "DM", "MX", "Function", "vertcat", "horzcat", "vec", "sumsqr", "sqrt", "det", "diag"):
+    for name in ("SX", "DM", "MX", "Function", "vertcat", "horzcat", "vec", "sumsqr", "sqrt", "diag"):
         assert getattr(optas, name) is getattr(casadi, name)
+    assert optas.det is not casadi.det  # same values, smaller SX graphs (tests/test_linalg.py)
     assert optas.np.pi == optas.pi

@@ -629,7 +629,7 @@ def test_quaternion_methods_documented():
 
 
 def test_top_level_names():
-    for name in ("SX", "DM", "MX", "Function", "vertcat", "horzcat", "vec", "sumsqr", "sqrt", "det", "diag"):
+    for name in ("SX", "DM", "MX", "Function", "vertcat", "horzcat", "vec", "sumsqr", "sqrt", "diag"):
         assert getattr(optas, name) is getattr(cs, name), name
     assert optas.pi == np.pi
     assert optas.np is np

@@ -14,6 +14,7 @@ from ._version import __version__
 from . import spatialmath, sx_container, models  # noqa: F401
 from .spatialmath import *  # noqa: F401,F403
 from .spatialmath import pi  # noqa: F401  (CasADi's pi is the same number)
+from .linalg import det  # noqa: F401  (same value as casadi.det, smaller SX graphs)
 from .models import Model, RobotModel, TaskModel  # noqa: F401
 from .utils import clip, deg2rad, rad2deg  # noqa: F401
 

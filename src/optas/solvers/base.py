@@ -12,6 +12,7 @@ works through index slices precomputed once at construction.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional, Tuple, Union
 
@@ -22,6 +23,7 @@ from ..exceptions import ProblemTypeError, ShapeError, unknown_name
 from ..models import RobotModel
 from ..optimization import Optimization, Violation
 from ..sx_container import SXContainer
+from ._dm import DMView
 
 
 @dataclass(frozen=True)
@@ -79,8 +81,10 @@ class Solver(abc.ABC):
         self._p_slots = _slots(optimization.parameters)
         self._add_state_aliases()
         self._output_plan = self._make_output_plan()
-        self._output_dm_plan = [(label, idx.ravel(order="F"), cs.Sparsity.dense(*idx.shape))
-                                for label, idx in self._output_plan]
+        # concat(x, p) of the last solve; the result DMs are read straight out of it
+        self._xp = np.zeros(nx + np_)
+        self._result_views = [(label, DMView(cs.Sparsity.dense(*idx.shape), self._xp, idx.ravel(order="F")))
+                              for label, idx in self._output_plan]
         self._x_opt: Optional[np.ndarray] = None
         self._stats: dict = {}
         self._is_setup = False
@@ -132,7 +136,7 @@ class Solver(abc.ABC):
                 self._p_alias[f"{model.get_name()}/P"] = model.state_parameter_name(0)
 
     def _write(self, target: np.ndarray, slot: _Slot, key: str, value) -> None:
-        a = _to_array(value, key)
+        a = value if type(value) is np.ndarray and value.dtype == np.float64 else _to_array(value, key)
         m, n = slot.shape
         if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
             a = a[slot.rows, :]
@@ -145,7 +149,8 @@ class Solver(abc.ABC):
         else:
             full = f" (or {slot.full_rows}×{n} with every joint)" if slot.rows is not None else ""
             raise ShapeError(f"{key!r}: expected shape {m}×{n}{full}, got {a.shape}")
-        if not np.all(np.isfinite(flat)):
+        # The sum is the cheap test; it can overflow on finite entries, so the exact test confirms.
+        if not math.isfinite(flat.sum()) and not np.isfinite(flat).all():
             bad = int(np.flatnonzero(~np.isfinite(flat))[0])
             raise ValueError(f"{key!r}: entry {bad} is {flat[bad]}; seeds and parameters must be finite")
         target[slot.start: slot.start + slot.size] = flat
@@ -206,9 +211,11 @@ class Solver(abc.ABC):
         self._x_opt = x
         if self.error_on_fail and not self.did_solve():
             raise RuntimeError(f"{type(self).__name__} failed: {self._status_text()}")
-        z = np.concatenate([x, self._p])
-        # DM(sparsity, column-major values) is the cheapest numeric DM constructor (a control loop pays it per label)
-        return {label: cs.DM(sp, z[idx]) for label, idx, sp in self._output_dm_plan}
+        nx = x.size
+        self._xp[:nx] = x
+        self._xp[nx:] = self._p
+        # CasADi's DM constructor costs about as much as a small solve; DMView copies the values in directly.
+        return {label: view() for label, view in self._result_views}
 
     def _status_text(self) -> str:
         s = self.stats() or {}

@@ -129,12 +129,17 @@ class CasADiSolver(Solver):
                     f"{type(self.opt).__name__} problem; use one of {', '.join(MIXED_INTEGER_NLP)}"
                 )
             options.setdefault("discrete", self.opt.discrete())
+        # optas never reads the parameters' multipliers; computing them costs a gradient in p per solve.
+        options.setdefault("calc_lam_p", False)
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
         if compile:
             from ..codegen import compiled_nlp
 
             # Cost, constraints and their first and second derivatives as one cached C library.
-            nlp = compiled_nlp(self.opt.x, self.opt.p, self.opt.cost, self.opt.g) or nlp
+            compiled = compiled_nlp(self.opt.x, self.opt.p, self.opt.cost, self.opt.g, name, options)
+            if compiled is not None:
+                nlp = compiled.nlp
+                options.update(compiled.options)
         self._kind = "nlp"
         self._options = options
         self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)

@@ -1,0 +1,107 @@
+"""Fast ``casadi.DM`` construction from NumPy values, for the result dict of every solve.
+
+Building a small ``DM`` from an array through CasADi's Python constructor
+costs about 12 µs, most of it SWIG resolving the constructor's overloads; a
+solve of a 7-DoF IK problem costs less than twice that. :class:`DMWriter`
+creates the ``DM`` from its sparsity (no overload search) and copies the
+values straight into its nonzeros.
+
+That copy relies on where ``casadi::Matrix<double>`` keeps its nonzeros (a
+``std::vector<double>`` at a fixed offset in the object). :func:`fast_path_works`
+checks the layout once per process, reading only, on a ``DM`` built the normal
+way; if anything differs (another CasADi or compiler), every ``DM`` is built
+with the ordinary constructor instead. The values are the same either way.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+
+import casadi as cs
+import numpy as np
+
+_U64 = ctypes.c_uint64
+_WORD = ctypes.sizeof(ctypes.c_void_p)
+#: the nonzeros vector (begin, end pointers) sits after the vtable and the Sparsity handle
+_BEGIN, _END = 2 * _WORD, 3 * _WORD
+
+
+def _new_dm(sparsity: cs.Sparsity) -> cs.DM:
+    dm = cs.DM.__new__(cs.DM)
+    cs._casadi.DM_swiginit(dm, cs._casadi.new_DM(sparsity))
+    return dm
+
+
+def _nonzeros_address(dm: cs.DM) -> int:
+    return _U64.from_address(int(dm.this) + _BEGIN).value
+
+
+@functools.lru_cache(maxsize=None)
+def fast_path_works() -> bool:
+    """True when a ``DM``'s nonzeros are where :class:`DMWriter` writes them (checked once)."""
+    if _WORD != 8 or not hasattr(cs._casadi, "DM_swiginit"):
+        return False
+    try:
+        probe_values = [1.5, -2.25, 3.125]
+        probe = cs.DM(probe_values)
+        base = int(probe.this)
+        begin = _U64.from_address(base + _BEGIN).value
+        end = _U64.from_address(base + _END).value
+        if begin == 0 or end - begin != 8 * len(probe_values):
+            return False
+        if list((ctypes.c_double * 3).from_address(begin)) != probe_values:
+            return False
+        sp = cs.Sparsity.dense(3, 1)
+        fresh = _new_dm(sp)
+        base = int(fresh.this)
+        begin = _U64.from_address(base + _BEGIN).value
+        if _U64.from_address(base + _END).value - begin != 24:
+            return False
+        source = np.array([4.0, 5.0, -6.0])
+        ctypes.memmove(begin, source.ctypes.data, 24)
+        return fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp
+    except Exception:
+        return False
+
+
+class DMView:
+    """Fresh ``DM`` objects of one sparsity from fixed entries of a NumPy buffer.
+
+    Args:
+        sparsity: the ``DM``'s sparsity; nonzeros in CasADi's (column-major) order.
+        source: a contiguous float64 array that stays the same object (it is read by address).
+        index: positions in ``source`` of the nonzeros, in that order.
+
+    Each call returns a new ``DM`` with the current values of ``source[index]``.
+    """
+
+    def __init__(self, sparsity: cs.Sparsity, source: np.ndarray, index: np.ndarray):
+        if source.dtype != np.float64 or not source.flags.c_contiguous:
+            raise ValueError("DMView needs a contiguous float64 source buffer")
+        self.sparsity = sparsity
+        self._source = source
+        self._index = np.asarray(index, dtype=np.intp).ravel()
+        n = self._index.size
+        if n != sparsity.nnz():
+            raise ValueError(f"DMView: {n} indices for a sparsity with {sparsity.nnz()} nonzeros")
+        self._nbytes = 8 * n
+        start = int(self._index[0]) if n else 0
+        self._contiguous = n == 0 or bool(np.array_equal(self._index, np.arange(start, start + n)))
+        self._gathered = np.empty(n)
+        if self._contiguous:
+            self._address = source.ctypes.data + 8 * start
+            self._values = source[start: start + n]  # a view: always the current values
+        else:
+            self._address = self._gathered.ctypes.data
+            self._values = self._gathered
+        self._fast = fast_path_works()
+
+    def __call__(self) -> cs.DM:
+        if not self._contiguous:
+            np.take(self._source, self._index, out=self._gathered)
+        if not self._fast:
+            return cs.DM(self.sparsity, self._values)
+        dm = _new_dm(self.sparsity)
+        ctypes.memmove(_nonzeros_address(dm), self._address, self._nbytes)
+        return dm
