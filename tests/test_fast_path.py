@@ -15,7 +15,7 @@ DT, TOL = 0.01, 1e-3
 EE = "end_effector_ball"
 
 
-def fig8_ik_problem():
+def fig8_ik_problem(manipulability: bool = False):
     """The paper's differential IK step (experiment 2), written as published scripts write it."""
     robot = optas.RobotModel(urdf_filename=str(kuka_lwr()), time_derivs=[0])
     name = robot.get_name()
@@ -27,6 +27,9 @@ def fig8_ik_problem():
     p = robot.get_global_link_position(EE, qc) + DT * robot.get_global_link_linear_jacobian(EE, qc) @ qd
     w = robot.get_global_link_angular_geometric_jacobian(EE, qc) @ qd
     builder.add_cost_term("min_qd", optas.sumsqr(qc - q))
+    if manipulability:
+        J = robot.get_global_link_geometric_jacobian(EE, q)
+        builder.add_cost_term("manipulability", -optas.sqrt(optas.det(J @ J.T)))
     for i in range(3):
         builder.add_leq_inequality_constraint(f"pos_{i}", optas.sumsqr(p[i] - pg[i]), TOL**2)
         builder.add_leq_inequality_constraint(f"ang_{i}", optas.sumsqr(w[i]), TOL**2)
@@ -193,20 +196,7 @@ def test_compiled_nlp_derivatives_match_and_are_cached(plugin, options, compiled
 def test_compiled_manipulability_ik_tracks_like_the_plain_path():
     # The fig-8 step with the manipulability term: its compiled Hessian steers the SQP exactly as
     # the interpreted one does, and IPOPT on the same problem lands on the same path.
-    robot = optas.RobotModel(urdf_filename=str(kuka_lwr()), time_derivs=[0])
-    name = robot.get_name()
-    builder = optas.OptimizationBuilder(T=1, robots=[robot])
-    qc = builder.add_parameter("qc", robot.ndof)
-    pg = builder.add_parameter("pg", 3)
-    q = builder.get_model_state(name, t=0)
-    qd = (q - qc) / DT
-    p = robot.get_global_link_position(EE, qc) + DT * robot.get_global_link_linear_jacobian(EE, qc) @ qd
-    builder.add_cost_term("min_qd", optas.sumsqr(qc - q))
-    J = robot.get_global_link_geometric_jacobian(EE, q)
-    builder.add_cost_term("manipulability", -optas.sqrt(optas.det(J @ J.T)))
-    builder.add_leq_inequality_constraint("pos", (p - pg) ** 2, TOL**2)
-    builder.enforce_model_limits(name)
-    opt = builder.build()
+    robot, opt = fig8_ik_problem(manipulability=True)
     options = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
                "convexify_strategy": "regularize", "tol_du": 1e-5}
     fast = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)

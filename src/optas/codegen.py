@@ -23,8 +23,8 @@ import shutil
 import subprocess
 import tempfile
 import warnings
-from pathlib import Path
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Dict, Optional, Sequence, Tuple
 
 import casadi as cs

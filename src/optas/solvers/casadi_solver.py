@@ -74,8 +74,11 @@ class CasADiSolver(Solver):
             compile: generate C for the fast path, compile it with gcc and cache it on disk by a
                 hash of the problem (needs a C compiler, else it runs interpreted with a warning).
                 For an NLP plugin the cost, constraints and their first and second derivatives
-                become one library (the plugin's loop is its own C++); a QP plugin with C code
-                generation (``qrqp``) is compiled loop and all, for the others the QP data is.
+                become one library, built for this CPU (the plugin's loop is its own C++); for
+                plugins that take derivative functions as options (sqpmethod, ipopt, bonmin,
+                feasiblesqpmethod) exactly the ones the plugin would build, in ``x`` only (see
+                :func:`optas.codegen.compiled_nlp`). A QP plugin with C code generation
+                (``qrqp``) is compiled loop and all, for the others the QP data is.
             feasibility_tol: largest violation the fast path accepts as solved.
         """
         if compile and not fast:
