@@ -48,16 +48,21 @@ class _CachedEval:
         self.x, self.p = self.bf.inputs
         self.out = self.bf.outputs
         self.valid = False
+        self._key = b""
 
     def set_parameters(self, p: np.ndarray) -> None:
         self.p[:] = p
         self.valid = False
 
     def at(self, x: np.ndarray):
-        if not (self.valid and np.array_equal(x, self.x)):
+        # Bytes comparison: an optimiser asks for f, ∇f, g and ∂g/∂x at each point, and this
+        # check runs for each; np.array_equal costs more than some of those evaluations.
+        key = x.tobytes()
+        if not (self.valid and key == self._key):
             self.x[:] = x
             self.bf._trigger()
             self.valid = True
+            self._key = key
         return self.out
 
 
@@ -166,10 +171,13 @@ class ScipyMinimizeSolver(Solver):
                 c["jac"] = lambda x: self._jac(x)[eq]
             cons.append(c)
         if lo.size or up.size:
-            lb, ub = lbg[lo], ubg[up]
-            c = {"type": "ineq", "fun": lambda x: np.concatenate([self._g(x)[lo] - lb, ub - self._g(x)[up]])}
+            # SciPy's form is fun(x) ≥ 0: rows g - lbg, then ubg - g, as one signed row selection.
+            rows = np.concatenate([lo, up])
+            sign = np.concatenate([np.ones(lo.size), -np.ones(up.size)])
+            offset = np.concatenate([-lbg[lo], ubg[up]])
+            c = {"type": "ineq", "fun": lambda x: sign * self._g(x)[rows] + offset}
             if uses_grad:
-                c["jac"] = lambda x: np.vstack([self._jac(x)[lo], -self._jac(x)[up]])
+                c["jac"] = lambda x: sign[:, None] * self._jac(x)[rows]
             cons.append(c)
         return cons
 
