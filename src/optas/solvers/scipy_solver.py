@@ -16,7 +16,7 @@ problem's constraints or bounds is an error at setup.
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Callable, Dict, Optional, Tuple
 
 import casadi as cs
 import numpy as np
@@ -133,6 +133,7 @@ class ScipyMinimizeSolver(Solver):
                 self._hess_g = _CachedEval(cs.Function("scipy_hess_g", [x, cs.vertcat(p, v)],
                                                        [cs.hessian(cs.dot(v, gn), x)[0]]))
         self._result = None
+        self._reuse: Dict[str, tuple] = {}
         self._stats: dict = {}
         self._is_setup = True
         return self
@@ -232,7 +233,7 @@ class ScipyMinimizeSolver(Solver):
         if opt.bounded.any():
             if np.any(lbx > ubx):
                 return self._fail(f"infeasible bounds: lower above upper for x[{int(np.flatnonzero(lbx > ubx)[0])}]")
-            kwargs["bounds"] = Bounds(lbx, ubx)
+            kwargs["bounds"] = self._reused("bounds", (lbx, ubx), lambda: Bounds(lbx, ubx))
         if opt.ng:
             self._gj.set_parameters(self._p)
             if self._hess_g is not None:
@@ -240,9 +241,11 @@ class ScipyMinimizeSolver(Solver):
             if np.any(lbg > ubg):
                 return self._fail("infeasible constraints: a lower bound is above its upper bound")
             if self.method == "trust-constr":
+                # not reused: its linear rows carry the offset g(0, p), which moves with p
                 kwargs["constraints"] = self._trust_constr_constraints(lbg, ubg)
             else:
-                kwargs["constraints"] = self._dict_constraints(lbg, ubg)
+                kwargs["constraints"] = self._reused("constraints", (lbg, ubg),
+                                                     lambda: self._dict_constraints(lbg, ubg))
         x0 = self._x0.copy()
         if "bounds" in kwargs and self.method in ("L-BFGS-B", "TNC", "trust-constr", "Nelder-Mead", "Powell",
                                                    "COBYQA"):
@@ -262,6 +265,19 @@ class ScipyMinimizeSolver(Solver):
             self._stats["success"] = False
             self._stats["return_status"] += " (but the constraints are violated at the returned point)"
         return np.asarray(res.x, dtype=float)
+
+    def _reused(self, what: str, arrays: Tuple[np.ndarray, ...], make: Callable):
+        """``make()``, or its previous result when ``arrays`` hold the same values as then.
+
+        In a control loop the bounds rarely change, and SciPy's ``Bounds`` and the constraint
+        wrappers cost as much to build as a few of the solver's iterations.
+        """
+        key = b"".join(a.tobytes() for a in arrays)
+        cached = self._reuse.get(what)
+        if cached is None or cached[0] != key:
+            cached = (key, make())
+            self._reuse[what] = cached
+        return cached[1]
 
     def _constraints_hold(self, x: np.ndarray, lbg, ubg, lbx, ubx, tol: float = 1e-5) -> bool:
         g = self._g(x)
