@@ -36,6 +36,8 @@ def test_other_types_are_casadis_det():
     rng = np.random.default_rng(2)
     M = rng.normal(size=(4, 4))
     assert float(optas.det(cs.DM(M))) == pytest.approx(np.linalg.det(M))
+    assert float(optas.det(M)) == pytest.approx(np.linalg.det(M))
+    assert float(optas.det(M.tolist())) == pytest.approx(np.linalg.det(M))
     X = cs.MX.sym("X", 4, 4)
     assert float(cs.Function("d", [X], [optas.det(X)])(M)) == pytest.approx(np.linalg.det(M))
     big = rng.normal(size=(9, 9))  # above the shared-minor size: CasADi's own expansion

@@ -13,6 +13,7 @@ import itertools
 from typing import Any, Dict, Tuple
 
 import casadi as cs
+import numpy as np
 
 __all__ = ["det"]
 
@@ -22,7 +23,7 @@ MAX_SHARED_MINOR_SIZE = 8
 
 
 def det(A: Any) -> Any:
-    """Determinant of the square matrix ``A`` (any CasADi or NumPy type).
+    """Determinant of the square matrix ``A`` (any CasADi type, a NumPy array or nested lists).
 
     For ``SX`` up to 8×8 the Laplace expansion is built bottom-up with every
     minor shared: the minor on rows ``0..k`` and a column subset ``S`` is
@@ -33,6 +34,8 @@ def det(A: Any) -> Any:
     """
     if isinstance(A, cs.SX) and A.is_square() and 1 <= A.size1() <= MAX_SHARED_MINOR_SIZE:
         return _shared_minor_det(A)
+    if isinstance(A, (list, tuple)):
+        A = np.asarray(A, dtype=float)  # casadi.det takes no nested lists
     return cs.det(A)
 
 
