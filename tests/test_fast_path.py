@@ -13,6 +13,8 @@ from robot_paths import kuka_lwr
 
 DT, TOL = 0.01, 1e-3
 EE = "end_effector_ball"
+SQP_QUIET = {"qpsol": "qrqp", "print_time": 0, "print_iteration": False, "print_header": False,
+             "print_status": False, "qpsol_options": {"print_iter": False, "print_header": False}}
 
 
 def fig8_ik_problem(manipulability: bool = False):
@@ -145,14 +147,26 @@ def test_without_a_compiler_it_runs_interpreted_with_a_warning(monkeypatch):
     np.testing.assert_allclose(track(solver, robot, 10), track(reference, robot, 10), atol=1e-9)
 
 
+def test_nlp_without_a_compiler_runs_interpreted_with_a_warning(monkeypatch):
+    monkeypatch.setattr(codegen, "find_compiler", lambda: None)
+    from optas.solvers import fast_path
+
+    monkeypatch.setattr(fast_path, "find_compiler", lambda: None)
+    robot, opt = fig8_ik_problem(manipulability=True)
+    options = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
+               "convexify_strategy": "regularize", "tol_du": 1e-5}
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        solver = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
+    assert solver._fast.compiled == "no"
+    assert not list(codegen.cache_dir().glob("*.so"))
+    reference = optas.CasADiSolver(opt).setup("sqpmethod", options)
+    np.testing.assert_allclose(track(solver, robot, 10), track(reference, robot, 10), atol=1e-9)
+
+
 def test_compile_needs_fast():
     robot, opt = fig8_ik_problem()
     with pytest.raises(ValueError, match="fast=True"):
         optas.CasADiSolver(opt).setup("daqp", compile=True)
-
-
-SQP_QUIET = {"qpsol": "qrqp", "print_time": 0, "print_iteration": False, "print_header": False,
-             "print_status": False, "qpsol_options": {"print_iter": False, "print_header": False}}
 
 
 @pytest.mark.parametrize("plugin,options,compiled_options", [
