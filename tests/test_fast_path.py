@@ -15,6 +15,9 @@ DT, TOL = 0.01, 1e-3
 EE = "end_effector_ball"
 SQP_QUIET = {"qpsol": "qrqp", "print_time": 0, "print_iteration": False, "print_header": False,
              "print_status": False, "qpsol_options": {"print_iter": False, "print_header": False}}
+# the benchmark's fast configuration for the nonconvex (manipulability) step
+SQP_OVER_DAQP = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
+                 "convexify_strategy": "regularize", "tol_du": 1e-5}
 
 
 def fig8_ik_problem(manipulability: bool = False):
@@ -153,8 +156,7 @@ def test_nlp_without_a_compiler_runs_interpreted_with_a_warning(monkeypatch):
 
     monkeypatch.setattr(fast_path, "find_compiler", lambda: None)
     robot, opt = fig8_ik_problem(manipulability=True)
-    options = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
-               "convexify_strategy": "regularize", "tol_du": 1e-5}
+    options = SQP_OVER_DAQP
     with pytest.warns(RuntimeWarning, match="no C compiler"):
         solver = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
     assert solver._fast.compiled == "no"
@@ -211,8 +213,7 @@ def test_compiled_manipulability_ik_tracks_like_the_plain_path():
     # The fig-8 step with the manipulability term: its compiled Hessian steers the SQP exactly as
     # the interpreted one does, and IPOPT on the same problem lands on the same path.
     robot, opt = fig8_ik_problem(manipulability=True)
-    options = {**SQP_QUIET, "qpsol": "daqp", "qpsol_options": {"error_on_fail": False},
-               "convexify_strategy": "regularize", "tol_du": 1e-5}
+    options = SQP_OVER_DAQP
     fast = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
     plain = optas.CasADiSolver(opt).setup("sqpmethod", options)
     q_fast = track(fast, robot, 30)
