@@ -2,15 +2,16 @@
 
 Building a small ``DM`` from an array through CasADi's Python constructor
 costs about 12 µs, most of it SWIG resolving the constructor's overloads; a
-solve of a 7-DoF IK problem costs less than twice that. :class:`DMWriter`
+solve of a 7-DoF IK problem costs less than twice that. :class:`DMView`
 creates the ``DM`` from its sparsity (no overload search) and copies the
 values straight into its nonzeros.
 
 That copy relies on where ``casadi::Matrix<double>`` keeps its nonzeros (a
 ``std::vector<double>`` at a fixed offset in the object). :func:`fast_path_works`
-checks the layout once per process, reading only, on a ``DM`` built the normal
-way; if anything differs (another CasADi or compiler), every ``DM`` is built
-with the ordinary constructor instead. The values are the same either way.
+checks the layout once per process: it reads a ``DM`` built the normal way,
+then writes into a fresh one only after finding its buffer where and as long
+as expected. If anything differs (another CasADi or compiler), every ``DM`` is
+built with the ordinary constructor instead. The values are the same either way.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def _nonzeros_address(dm: cs.DM) -> int:
 
 @functools.lru_cache(maxsize=None)
 def fast_path_works() -> bool:
-    """True when a ``DM``'s nonzeros are where :class:`DMWriter` writes them (checked once)."""
+    """True when a ``DM``'s nonzeros are where :class:`DMView` writes them (checked once)."""
     if _WORD != 8 or not hasattr(cs._casadi, "DM_swiginit"):
         return False
     try:
