@@ -298,6 +298,22 @@ def report(jobs) -> str:
         sections.append(("fig-8 IK: per-cycle time (reset_initial_seed + reset_parameters + solve), ms;"
                          " ratio = published / ours (>1: ours faster); TracIK row in the 'ours' columns",
                          rows, header))
+        # The targets for the fastest configuration, side by side: ours / TracIK and
+        # published SLSQP (same cost) / ours.
+        tracik = load("tracik", "fig8_tracik") if "fig8_tracik" in fig8 else None
+        rows = []
+        for manip in (0, 1):
+            fast, slsqp = load("ours", f"fig8_fast_manip{manip}"), load("published", f"fig8_slsqp_manip{manip}")
+            if not fast or fast.get("status") != "ok":
+                continue
+            rows.append([f"fast_manip{manip}", cell(fast, "median"), cell(fast, "mean"), solved_cell(fast),
+                         ratio(fast, tracik, "median"), ratio(fast, tracik, "mean"),
+                         ratio(slsqp, fast, "median"), ratio(slsqp, fast, "mean")])
+        if rows:
+            header = ["fastest", "ours med", "ours mean", "solved", "/ TracIK med", "/ TracIK mean",
+                      "pub SLSQP / ours med", "pub SLSQP / ours mean"]
+            sections.append(("fig-8 IK, the fastest configuration against TracIK (< 1: faster than TracIK) and "
+                             "against the published SLSQP with the same cost (> 1: ours faster)", rows, header))
 
     lh = keys_by_group.get("long_horizon", [])
     if lh:
@@ -408,7 +424,7 @@ def plots(jobs) -> list[Path]:
                         labels.append(f"{s}\n{impl}")
                         colors.append(COLORS[impl])
             d = ok.get(("fig8_tracik", "tracik"))
-            if d and manip == 0:
+            if d:  # the reference in both panels: the targets compare both settings with it
                 data.append(np.asarray(cyc(d)) * 1e3)
                 labels.append("TracIK")
                 colors.append(COLORS["tracik"])
@@ -430,7 +446,7 @@ def plots(jobs) -> list[Path]:
         fig, axes = plt.subplots(2, 2, figsize=(13, 8), sharex=True)
         for col, manip in enumerate((0, 1)):
             for (k, impl), d in sorted(ok.items()):
-                if not (k.endswith(f"manip{manip}") or (k == "fig8_tracik" and manip == 0)):
+                if not (k.endswith(f"manip{manip}") or k == "fig8_tracik"):
                     continue
                 if not k.startswith("fig8_"):
                     continue
