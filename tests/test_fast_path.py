@@ -103,9 +103,10 @@ def infeasible_switch_problem():
     return builder.build()
 
 
-@pytest.mark.parametrize("plugin", ["daqp", "qpoases", "osqp"])
-def test_fast_path_failure_is_reported_then_recovers(plugin):
-    solver = optas.CasADiSolver(infeasible_switch_problem()).setup(plugin, {}, fast=True)
+@pytest.mark.parametrize("plugin,options", [("daqp", {}), ("qpoases", {"printLevel": "none"}), ("osqp", {}),
+                                            ("sqpmethod", SQP_OVER_DAQP)])
+def test_fast_path_failure_is_reported_then_recovers(plugin, options, capfd):
+    solver = optas.CasADiSolver(infeasible_switch_problem()).setup(plugin, options, fast=True)
     for lim, feasible in [(3.0, True), (0.0, False), (3.0, True)]:
         solver.reset_parameters({"lim": lim})
         y = solver.solve()["m/y"].full().ravel()
@@ -114,8 +115,11 @@ def test_fast_path_failure_is_reported_then_recovers(plugin):
             np.testing.assert_allclose(y, [1.0, 1.0], atol=1e-6)  # analytic optimum (constraint inactive)
         else:
             assert "fast path" not in str(solver.stats().get("return_status"))
+    # A failed cycle is reported through did_solve and stats, not by CasADi dumping the plugin's inputs.
+    printed = capfd.readouterr()
+    assert "Input 0" not in printed.out + printed.err
     with pytest.raises(RuntimeError):
-        strict = optas.CasADiSolver(infeasible_switch_problem(), error_on_fail=True).setup(plugin, {}, fast=True)
+        strict = optas.CasADiSolver(infeasible_switch_problem(), error_on_fail=True).setup(plugin, options, fast=True)
         strict.reset_parameters({"lim": 0.0})
         strict.solve()
 

@@ -87,7 +87,7 @@ SQP_FAST = {
 # SQP over qrqp as in SQP_QUIET, but failures must surface (the fast path checks them).
 SQP_FAST_QRQP = {k: v for k, v in SQP_QUIET.items() if k != "error_on_fail"}
 
-# One entry per problem class, through the one-call compiled fast path: a QP
+# One entry per problem class, through the compiled fast path: a QP
 # (quadratic cost, linear constraints) goes to DAQP; the fig-8 NLP (indefinite
 # Hessian from the manipulability term) to SQP over DAQP with a regularised
 # Hessian; the MPC NLP (convex cost with a singular Hessian, which DAQP

@@ -64,7 +64,7 @@ def solver_factories() -> Dict[str, Callable]:
 
 
 def fastest(opt):
-    """This project's fastest configuration: the one-call fast path, compiled (C code cached on
+    """This project's fastest configuration: the fast path, compiled (C code cached on
     disk; the first run with the manipulability term spends about 10 s compiling its Hessian). DAQP for a QP (the builder states the squared tolerances as linear bands, so
     the plain task is one); SQP over DAQP with a regularised Hessian when the manipulability
     term makes the cost nonconvex."""

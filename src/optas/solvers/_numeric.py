@@ -15,7 +15,7 @@ densifying through CasADi.
 
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import casadi as cs
 import numpy as np
@@ -55,21 +55,30 @@ class BufferedFunction:
     """A CasADi Function evaluated in place on preallocated NumPy arrays.
 
     Args:
-        fn: the Function; every input is dense (a vector); outputs may be sparse.
+        fn: the Function; outputs may be sparse.
+        inputs: arrays to bind instead of fresh ones, by input index (``None`` entries get
+            fresh ones); an array of another function's outputs chains the two without a copy.
+            A sparse input must be given one: its nonzeros, in CasADi's order.
+        outputs: the same for outputs.
 
     ``inputs[i]`` are the input arrays (write into them, or pass values to
     :meth:`__call__`); ``outputs[j]`` hold the nonzeros of output ``j`` after a
     call; ``patterns[j]`` is output ``j``'s :class:`SparsityPattern`.
     """
 
-    def __init__(self, fn: cs.Function):
+    def __init__(self, fn: cs.Function, inputs: Optional[Dict[int, np.ndarray]] = None,
+                 outputs: Optional[Dict[int, np.ndarray]] = None):
         self.fn = fn
-        self.inputs: List[np.ndarray] = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.outputs: List[np.ndarray] = [np.zeros(fn.nnz_out(j)) for j in range(fn.n_out())]
-        self.patterns: List[SparsityPattern] = [SparsityPattern(fn.sparsity_out(j)) for j in range(fn.n_out())]
+        inputs, outputs = inputs or {}, outputs or {}
         for i in range(fn.n_in()):
-            if fn.nnz_in(i) != fn.numel_in(i):
-                raise ValueError(f"BufferedFunction: input {i} of {fn.name()} must be dense")
+            if i not in inputs and fn.nnz_in(i) != fn.numel_in(i):
+                raise ValueError(f"BufferedFunction: input {i} of {fn.name()} is sparse; bind an array of its "
+                                 "nonzeros")
+        self.inputs: List[np.ndarray] = [_bindable(inputs[i], fn.nnz_in(i), fn.name_in(i)) if i in inputs
+                                         else np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outputs: List[np.ndarray] = [_bindable(outputs[j], fn.nnz_out(j), fn.name_out(j)) if j in outputs
+                                          else np.zeros(fn.nnz_out(j)) for j in range(fn.n_out())]
+        self.patterns: List[SparsityPattern] = [SparsityPattern(fn.sparsity_out(j)) for j in range(fn.n_out())]
         self._buffer, self._trigger = fn.buffer()
         for i, a in enumerate(self.inputs):
             self._buffer.set_arg(i, memoryview(a))
@@ -87,3 +96,9 @@ class BufferedFunction:
                 a[:] = v
         self._trigger()
         return self.outputs
+
+
+def _bindable(a: np.ndarray, size: int, name: str) -> np.ndarray:
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.size == size):
+        raise ValueError(f"BufferedFunction: the array bound to {name!r} must be {size} contiguous float64 values")
+    return a

@@ -68,7 +68,8 @@ class CasADiSolver(Solver):
             warm_start_duals: start each solve from the previous successful solve's multipliers
                 (primal start: the seed from :meth:`reset_initial_seed`).
             fast: the control-loop fast path: the whole solve (bounds, QP data, plugin,
-                feasibility check) is one CasADi call; see :mod:`optas.solvers.fast_path`.
+                feasibility check) runs as native calls on shared preallocated buffers; see
+                :mod:`optas.solvers.fast_path`.
                 On success :meth:`stats` holds only ``success``/``return_status``; a failed
                 fast solve is re-run through the plugin's normal call to report its status.
             compile: generate C for the fast path, compile it with gcc and cache it on disk by a
