@@ -146,6 +146,10 @@ def test_geometric_jacobian_vs_pinocchio(setup):
             np.testing.assert_allclose(robot.get_global_link_linear_jacobian(link, q).full(), Jref[:3], atol=TOL)
             np.testing.assert_allclose(robot.get_global_link_angular_geometric_jacobian(link, q).full(), Jref[3:],
                                        atol=TOL)
+            # Yoshikawa manipulability from Pinocchio's Jacobian (singular values: no determinant at all);
+            # 0, not NaN, for links with fewer than six joints before them (sqrt magnifies round-off there)
+            w = float(np.prod(np.linalg.svd(Jref, compute_uv=False)[:6])) if robot.ndof >= 6 else 0.0
+            assert float(robot.get_global_link_manipulability(link, q)) == pytest.approx(w, rel=1e-7, abs=1e-6)
 
 
 def _rpy_rate_matrix(rpy):

@@ -17,6 +17,7 @@ import casadi as cs
 import numpy as np
 
 from ..exceptions import ShapeError, UnknownNameError, URDFError, closest_names, unknown_name
+from ..linalg import det
 from ..spatialmath import ArrayType, CasADiArrayType
 from .kinematic_tree import KinematicTree, build_tree, origin_matrix
 from .kinematics import TreeKinematics, quat_conj, quat_mul
@@ -658,9 +659,14 @@ class RobotModel(Model):
         return self._public_function("angular_analytical_jacobian", link, base_link, None, n, numpy_output)
 
     def get_global_link_manipulability(self, link: str, q: ArrayType) -> CasADiArrayType:
-        """Yoshikawa manipulability ``sqrt(det(J Jᵀ))`` of ``link``'s geometric Jacobian."""
+        """Yoshikawa manipulability ``sqrt(det(J Jᵀ))`` of ``link``'s geometric Jacobian (≥ 0).
+
+        ``det(J Jᵀ)`` is clamped at 0: at a singular configuration (or for a link with fewer
+        than six joints before it) round-off can make it slightly negative, and a NaN would
+        end the solve.
+        """
         J = self.get_global_link_geometric_jacobian(link, q)
-        return cs.sqrt(cs.det(J @ J.T))
+        return cs.sqrt(cs.fmax(det(J @ J.T), 0.0))
 
     # ------------------------------------------------------------------- dynamics
 
