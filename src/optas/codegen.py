@@ -146,11 +146,12 @@ def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbo
 #: NLP plugins that take their derivative functions as options: option → the plugin's own
 #: function of that role. Compiling exactly those (derivatives in ``x`` only) is much smaller
 #: than compiling a Jacobian of the Jacobian in ``x`` and ``p`` for the plugin to pick from.
+_SEPARATE_DERIVATIVES = {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"}
 PLUGIN_DERIVATIVES: Dict[str, Dict[str, str]] = {
     "sqpmethod": {"jac_fg": "nlp_jac_fg", "hess_lag": "nlp_hess_l"},
-    "ipopt": {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"},
-    "bonmin": {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"},
-    "feasiblesqpmethod": {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"},
+    "ipopt": _SEPARATE_DERIVATIVES,
+    "bonmin": _SEPARATE_DERIVATIVES,
+    "feasiblesqpmethod": _SEPARATE_DERIVATIVES,
 }
 
 

@@ -659,7 +659,8 @@ class RobotModel(Model):
         return self._public_function("angular_analytical_jacobian", link, base_link, None, n, numpy_output)
 
     def get_global_link_manipulability(self, link: str, q: ArrayType) -> CasADiArrayType:
-        """Yoshikawa manipulability ``sqrt(det(J Jᵀ))`` of ``link``'s geometric Jacobian (≥ 0).
+        """Yoshikawa manipulability ``sqrt(det(J Jᵀ))`` (≥ 0) of ``link``'s geometric Jacobian in the
+        world frame (rows: linear velocity in m/s, angular in rad/s, per unit joint rate).
 
         ``det(J Jᵀ)`` is clamped at 0: at a singular configuration (or for a link with fewer
         than six joints before it) round-off can make it slightly negative, and a NaN would

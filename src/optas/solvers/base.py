@@ -207,7 +207,7 @@ class Solver(abc.ABC):
         """Solve from the current seed and parameters; return every variable and model state by label."""
         if not self._is_setup:
             raise RuntimeError(f"{type(self).__name__}.solve() called before setup()")
-        x = np.asarray(self._solve(), dtype=float).flatten()
+        x = np.asarray(self._solve(), dtype=float).ravel()  # _solve hands over a fresh array: no second copy
         self._x_opt = x
         if self.error_on_fail and not self.did_solve():
             raise RuntimeError(f"{type(self).__name__} failed: {self._status_text()}")
@@ -229,7 +229,8 @@ class Solver(abc.ABC):
 
     @abc.abstractmethod
     def _solve(self) -> np.ndarray:
-        """Solve with ``self._x0`` and ``self._p``; return the optimal stacked ``x``."""
+        """Solve with ``self._x0`` and ``self._p``; return the optimal stacked ``x`` as a new array
+        (the caller keeps it: never an internal buffer that the next solve overwrites)."""
 
     #: key of the iteration count in :attr:`_stats` (backends name it differently)
     iterations_key: str = "iter_count"

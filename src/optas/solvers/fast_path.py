@@ -154,7 +154,8 @@ class FastCall:
         v = float(self._check.outputs[0][0])
         return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), v <= self.feasibility_tol, v
 
-    def _call_single(self, x0, p, lam_x0, lam_g0):
+    def _call_single(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray,
+                     lam_g0: np.ndarray) -> Tuple[Optional[np.ndarray], np.ndarray, np.ndarray, bool, float]:
         nx, np_, _, ng = self._sizes
         z = self._single.inputs[0]
         z[:nx] = x0
