@@ -64,6 +64,7 @@ def test_point_mass_planner(tmp_path):
 
 def test_point_mass_mpc(tmp_path):
     m = _run("point_mass_mpc", tmp_path)
+    assert m["cycles"] > 0 and m["failed_cycles"] == []  # every cycle solved
     assert m["final_goal_error_m"] < 0.02  # reached the second goal
     assert m["min_clearance_m"] > 0.0  # never touched the moving obstacle
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import optas
-from optas.exceptions import ShapeError, UnknownNameError
+from optas.exceptions import NonFiniteValueError, ShapeError, UnknownNameError
 from robot_paths import kuka_lwr
 
 # ----------------------------------------------------------------------------- helpers
@@ -196,9 +196,9 @@ def test_infeasible_problem_reports_failure_then_recovers(name):
 @pytest.mark.parametrize("name", ["osqp", "slsqp", "casadi-ipopt"])
 def test_non_finite_parameters_and_seeds_name_the_entry(name):
     solver = MAKERS[name](controller_problem())
-    with pytest.raises(ValueError, match=r"'c'.*entry 1 is nan"):
+    with pytest.raises(NonFiniteValueError, match=r"'c'.*entry \[1,0\] is nan"):
         solver.reset_parameters({"c": [0.0, np.nan, 0.0]})
-    with pytest.raises(ValueError, match=r"'x'.*entry 0 is inf"):
+    with pytest.raises(NonFiniteValueError, match=r"'x'.*entry \[0,0\] is inf"):
         solver.reset_initial_seed({"x": [np.inf, 0.0, 0.0]})
     solver.reset_parameters(controller_params(0))  # still usable
     solver.solve()

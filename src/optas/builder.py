@@ -20,7 +20,8 @@ twice in one namespace is a ``KeyError`` naming it.
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence, Tuple
+from contextlib import contextmanager
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import casadi as cs
 import numpy as np
@@ -79,6 +80,8 @@ class OptimizationBuilder:
         self._symbols: Dict[int, Tuple[str, int]] = {}
         self._nx = 0
         self._np = 0
+        # (builder method, whether its fixed values win over limits) of the constraints being added
+        self._origin: Tuple[str, bool] = ("", False)
         for model in self._models:
             self._add_model(model)
         self._dt: Optional[cs.SX] = None
@@ -86,7 +89,8 @@ class OptimizationBuilder:
             if self.T < 2:
                 raise ValueError("optimize_time needs T ≥ 2 (there are T − 1 time steps)")
             self._dt = self.add_decision_variables("dt", self.T - 1)
-            self.add_bound_inequality_constraint("dt_positive", _MIN_DT, self._dt, np.inf)
+            with self._made_by("optimize_time"):
+                self.add_bound_inequality_constraint("dt_positive", _MIN_DT, self._dt, np.inf)
 
     # ------------------------------------------------------------------ variables
 
@@ -334,6 +338,18 @@ class OptimizationBuilder:
         known_bad = any(v is False for v in self._cost_is_quadratic.values())
         return not known_bad and all(self._term_is_quadratic(name) for name in self._cost_terms)
 
+    @contextmanager
+    def _made_by(self, method: str, overrides_limits: bool = False) -> Iterator[None]:
+        """Record ``method`` as the origin of the constraints added inside the block (for messages
+        such as "fixed at 1.2 by fix_configuration"); ``overrides_limits``: their fixed values win
+        over the variables' limits (see :meth:`initial_configuration`)."""
+        outer = self._origin
+        self._origin = (method, overrides_limits)
+        try:
+            yield
+        finally:
+            self._origin = outer
+
     def _add_constraint(self, label: str, g: cs.SX, lb, ub, is_equality: bool, xs: List[cs.SX]) -> None:
         """Store ``lb ≤ g ≤ ub`` (``lb``/``ub`` free of decision variables); ``xs``: the x symbols of ``g``."""
         g = cs.densify(cs.vec(g))
@@ -354,7 +370,9 @@ class OptimizationBuilder:
             entries = [self._symbols[e.element_hash()] for e in cs.vertsplit(g)]
             if all(kind == "x" for kind, _ in entries):
                 bound_indexes = [i for _, i in entries]
-        self._constraints[label] = Constraint(label, g, lb, ub, bool(is_equality), is_linear, bound_indexes)
+        origin, overrides_limits = self._origin
+        self._constraints[label] = Constraint(label, g, lb, ub, bool(is_equality), is_linear, bound_indexes,
+                                              origin=origin, overrides_limits=overrides_limits)
 
     def _sides(self, name: str, lhs, rhs, what=("lhs", "rhs")):
         self._check_label(name, "constraint")
@@ -451,7 +469,8 @@ class OptimizationBuilder:
                              f"(or T − 1 = {self.T - 1}) steps, got shape {dt.shape}")
         rhs = x[:, :-1] + cs.repmat(dt_row, x.shape[0], 1) * xd[:, :steps]
         label = self._unique_constraint_label(f"{model.state_name(time_deriv - 1)}_integration")
-        self.add_equality_constraint(label, x[:, 1:], rhs)
+        with self._made_by("integrate_model_states"):
+            self.add_equality_constraint(label, x[:, 1:], rhs)
 
     def enforce_model_limits(self, name: str, time_deriv: int = 0, lo=None, up=None, safe_frac: float = 1.0) -> None:
         """Keep every state of order ``time_deriv`` within limits: the model's, unless ``lo``/``up`` are given.
@@ -491,7 +510,8 @@ class OptimizationBuilder:
             else:
                 mid, half = 0.5 * (lo + up), 0.5 * (up - lo) * safe_frac
                 lo, up = mid - half, mid + half
-        self.add_bound_inequality_constraint(label, lo, X, up)
+        with self._made_by("enforce_model_limits"):
+            self.add_bound_inequality_constraint(label, lo, X, up)
 
     def _config_column(self, name: str, config, x: cs.SX, what: str) -> cs.SX:
         model = self.get_model(name)
@@ -506,18 +526,37 @@ class OptimizationBuilder:
         return cs.vec(config)
 
     def initial_configuration(self, name: str, init=None, time_deriv: int = 0) -> None:
-        """Fix the first state (``t = 0``) of order ``time_deriv`` to ``init`` (default zeros; number or parameter)."""
+        """Fix the first state (``t = 0``) of order ``time_deriv`` to ``init`` (default zeros; number or parameter).
+
+        The initial state is the measurement, so it wins over the model's limits at ``t = 0``
+        (*fix*: the published package makes the problem infeasible when a measured state is
+        outside its limits, which a controller meets after any overshoot or sensor noise): the
+        limits of that column are not enforced, those of every later column are, so the plan
+        steers back within them from ``t = 1`` on. Rows that depend on nothing but the initial
+        state (an obstacle row at ``t = 0``) are not enforced either: no decision can change
+        them, and a measurement that drifted into a safety margin would otherwise make the
+        cycle infeasible. Use :meth:`fix_configuration` with ``t=0`` for a fixed start that must
+        itself hold the limits (within the solver's ``feasibility_tol``; beyond it the solve
+        fails as infeasible, naming the entry).
+        """
         x = self.get_model_state(name, 0, time_deriv)
         init = self._config_column(name, init, x, "initial_configuration: init")
         label = self._unique_constraint_label(f"{name}_initial_{'d' * time_deriv}configuration")
-        self.add_equality_constraint(label, x, init)
+        with self._made_by("initial_configuration", overrides_limits=True):
+            self.add_equality_constraint(label, x, init)
 
     def fix_configuration(self, name: str, config=None, time_deriv: int = 0, t: int = 0) -> None:
-        """Fix the state of order ``time_deriv`` at time index ``t`` (negative from the end) to ``config`` (default zeros)."""
+        """Fix the state of order ``time_deriv`` at time index ``t`` (negative from the end) to ``config`` (default zeros).
+
+        A fixed value outside the state's limits by no more than the solver's ``feasibility_tol``
+        (scaled by ``max(1, |value|)``) is accepted as it is; beyond that the solve fails as
+        infeasible, naming the entry, both values and both constraints.
+        """
         x = self.get_model_state(name, t, time_deriv)
         config = self._config_column(name, config, x, "fix_configuration: config")
         label = self._unique_constraint_label(f"{name}_fix_{'d' * time_deriv}configuration_{t}")
-        self.add_equality_constraint(label, x, config)
+        with self._made_by("fix_configuration"):
+            self.add_equality_constraint(label, x, config)
 
     def sphere_collision_avoidance_constraints(self, name: str, obstacle_names: Sequence[str],
                                                link_names: Optional[Sequence[str]] = None,
@@ -553,7 +592,8 @@ class OptimizationBuilder:
         if not rows:
             return
         label = self._unique_constraint_label(f"{name}_sphere_collision_avoidance")
-        self.add_geq_inequality_constraint(label, cs.vertcat(*rows))
+        with self._made_by("sphere_collision_avoidance_constraints"):
+            self.add_geq_inequality_constraint(label, cs.vertcat(*rows))
 
     def _parameter_or_new(self, label: str, m: int) -> cs.SX:
         if label in self._parameters:

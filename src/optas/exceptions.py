@@ -51,3 +51,36 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
         f"unknown {kind} {name!r}; closest valid names: {closest_names(name, candidates)}"
         f" ({len(candidates)} {kind}s in all)"
     )
+
+
+class SolveError(OptasError, RuntimeError):
+    """A solve that failed, raised by ``solve()`` when the solver was made with ``error_on_fail=True``.
+
+    Attributes:
+        status: the :class:`~optas.solvers.status.SolveStatus` of the failed solve (what failed,
+            in words; the backend's statistics; what was returned).
+        solver: the solver, usable for the next solve.
+    """
+
+    def __init__(self, message: str, status=None, solver=None):
+        super().__init__(message)
+        self.status = status
+        self.solver = solver
+
+
+class InfeasibleError(SolveError):
+    """A solve whose bounds cannot hold together: a fixed value outside its limits, a variable fixed
+    at two values, or a lower bound above its upper bound beyond the feasibility tolerance.
+
+    Attributes:
+        conflicts: the :class:`~optas.bounds.BoundConflict` records, each naming the entry, the
+            values and the constraints (and builder methods) they came from.
+    """
+
+    def __init__(self, message: str, status=None, solver=None, conflicts=()):
+        super().__init__(message, status, solver)
+        self.conflicts = list(conflicts)
+
+
+class NonFiniteValueError(OptasError, ValueError):
+    """A seed or parameter value that is NaN or infinite where the problem uses it."""

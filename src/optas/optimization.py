@@ -34,6 +34,7 @@ from typing import Dict, List, Optional, Tuple
 import casadi as cs
 import numpy as np
 
+from .bounds import BoundConflict, StandardBounds, entry_namer
 from .sx_container import SXContainer
 
 
@@ -42,7 +43,10 @@ class Constraint:
     """One labelled constraint block: ``lb(p) ≤ g(x, p) ≤ ub(p)`` (column vectors of one length).
 
     ``bound_indexes`` is set when every row of ``g`` is one bare decision
-    variable: the indexes of those variables in the stacked ``x``.
+    variable: the indexes of those variables in the stacked ``x``. ``origin``
+    names the builder method that made the block (empty for the ``add_*``
+    methods), for messages; ``overrides_limits`` marks a block of fixed values
+    (``initial_configuration``) that wins over the variables' limits.
     """
 
     label: str
@@ -52,6 +56,12 @@ class Constraint:
     is_equality: bool
     is_linear: bool
     bound_indexes: Optional[List[int]] = None
+    origin: str = ""
+    overrides_limits: bool = False
+
+    def source(self) -> str:
+        """How messages name this block: ``"fix_configuration ('kuka_fix_configuration_0')"``."""
+        return f"{self.origin} ({self.label!r})" if self.origin else f"constraint {self.label!r}"
 
     @property
     def size(self) -> int:
@@ -128,39 +138,90 @@ class Optimization:
     def _split_rows(self) -> None:
         """Separate bare-variable blocks (→ x bounds) from general rows (linear first).
 
-        Numeric bounds are merged with NumPy (``maximum.at``/``minimum.at``);
-        only parameter-dependent entries become ``fmax``/``fmin`` expressions,
-        so this is linear in the number of rows with a small constant.
+        The bounds follow :mod:`optas.bounds`: a fixed value wins over its
+        limits, and how far apart they are is measured by :attr:`bounds_conflict`.
+        Numeric bounds are merged with NumPy; only parameter-dependent entries
+        become expressions, so this is linear in the number of rows.
         """
-        nx = self.nx
-        lo = np.full(nx, -np.inf)
-        up = np.full(nx, np.inf)
-        sym_lo: Dict[int, List[cs.SX]] = {}
-        sym_up: Dict[int, List[cs.SX]] = {}
-        self.bounded = np.zeros(nx, dtype=bool)
-        lin, nonlin = [], []
-        for c in self.constraints:
-            if c.bound_indexes is not None:
-                idx = np.asarray(c.bound_indexes, dtype=int)
-                self.bounded[idx] = True
-                _merge_bounds(lo, sym_lo, idx, c.lb, np.maximum)
-                _merge_bounds(up, sym_up, idx, c.ub, np.minimum)
-            elif c.is_linear:
-                lin.append(c)
-            else:
-                nonlin.append(c)
-        self.lbx = _bounds_vector(lo, sym_lo, cs.fmax)
-        self.ubx = _bounds_vector(up, sym_up, cs.fmin)
+        lin = [c for c in self.constraints if c.bound_indexes is None and c.is_linear]
+        nonlin = [c for c in self.constraints if c.bound_indexes is None and not c.is_linear]
         self.linear_rows = lin
         self.nonlinear_rows = nonlin
         rows = lin + nonlin
+        self._rows = rows
+        self._bounds = StandardBounds(self.constraints, rows, self.x, self.x_entry_name)
+        self.bounded = self._bounds.bounded
+        self.lbx, self.ubx = self._bounds.lbx, self._bounds.ubx
+        self.lbg, self.ubg = self._bounds.lbg, self._bounds.ubg
         self.g = cs.vertcat(*(c.g for c in rows)) if rows else cs.SX(0, 1)
-        self.lbg = cs.vertcat(*(c.lb for c in rows)) if rows else cs.SX(0, 1)
-        self.ubg = cs.vertcat(*(c.ub for c in rows)) if rows else cs.SX(0, 1)
         self.ng = self.g.numel()
         self.nlin = sum(c.size for c in lin)
         self.is_equality_row = np.concatenate(
             [np.full(c.size, c.is_equality) for c in rows]) if rows else np.zeros(0, dtype=bool)
+
+    # ------------------------------------------------------------ entries by name
+
+    def x_entry_name(self, i: int) -> str:
+        """Name of entry ``i`` of the stacked ``x``: ``"label[row,col]"``."""
+        namer = self._cache.get("x_namer")
+        if namer is None:
+            namer = self._cache["x_namer"] = entry_namer(self.decision_variables)
+        return namer(i)
+
+    def g_row_name(self, k: int) -> str:
+        """Name of row ``k`` of ``g``: ``"label[row]"`` of its constraint block."""
+        for c in self._rows:
+            if k < c.size:
+                return f"{c.label}[{k}]"
+            k -= c.size
+        raise IndexError(f"row {k} is out of range for g ({self.ng} rows)")
+
+    # ------------------------------------------------------------ feasibility
+
+    @property
+    def measured_rows(self) -> np.ndarray:
+        """Bool per row of ``g``: True where the row depends on nothing but the measured initial
+        state (``initial_configuration``); such rows are not enforced (see :mod:`optas.bounds`)."""
+        return self._bounds.measured_rows
+
+    @property
+    def bounds_conflict(self) -> cs.SX:
+        """``p →`` the largest disagreement between fixed values, limits and row bounds, scaled by
+        ``max(1, |value|)`` (SX scalar, 0 when none; see :mod:`optas.bounds`)."""
+        return self._bounds.conflict
+
+    def bounds_conflict_is_constant(self) -> bool:
+        """True when :attr:`bounds_conflict` does not depend on the parameters."""
+        return self._bounds.conflict_is_constant
+
+    def bounds_conflict_function(self) -> cs.Function:
+        """``p →`` :attr:`bounds_conflict`."""
+        return self._cached("bounds_conflict", lambda: cs.Function(
+            "bounds_conflict", [self.p], [self._bounds.conflict], ["p"], ["conflict"]))
+
+    def describe_bounds_conflicts(self, p, tol: float) -> List[BoundConflict]:
+        """The bound conflicts larger than ``tol`` at parameter values ``p`` (stacked vector), each
+        naming its entry, the values and the constraints they come from."""
+        return self._bounds.describe(self.p, np.asarray(p, dtype=float).ravel(), tol)
+
+    def violation_function(self) -> cs.Function:
+        """``(x, p) →`` the largest violation of a bound or row, each divided by ``max(1, |value|)``
+        (absolute for small rows, relative for large ones); ``inf`` when ``x`` or ``g`` holds NaN or inf."""
+        def make():
+            x, p = self.x, self.p
+            r = cs.vertcat(x, self.g)
+            v = violation_measure(r, cs.vertcat(self.lbx, self.lbg), cs.vertcat(self.ubx, self.ubg))
+            return cs.Function("violation", [x, p], [v], ["x", "p"], ["violation"])
+        return self._cached("violation", make)
+
+    def parameter_used(self) -> np.ndarray:
+        """One bool per entry of ``p``: True where the cost, a constraint or a bound depends on it."""
+        def make():
+            if not self.np:
+                return np.zeros(0, dtype=bool)
+            exprs = cs.vertcat(self.cost, self.g, self.lbg, self.ubg, self.lbx, self.ubx)
+            return np.asarray(cs.which_depends(exprs, self.p, 1, False), dtype=bool)
+        return self._cached("parameter_used", make)
 
     @property
     def has_constraints(self) -> bool:
@@ -362,34 +423,17 @@ def _geq_form(c: Constraint) -> cs.SX:
     return cs.vertcat(*parts) if parts else cs.SX(0, 1)
 
 
-def _merge_bounds(num: np.ndarray, sym: Dict[int, List[cs.SX]], idx: np.ndarray, bound: cs.SX, op) -> None:
-    """Tighten ``num[idx]`` with the numeric entries of ``bound``; collect its symbolic entries in ``sym``."""
-    if bound.is_constant():
-        op.at(num, idx, np.asarray(cs.evalf(bound)).ravel())
-        return
-    entries = cs.vertsplit(cs.densify(bound))
-    for i, e in zip(idx.tolist(), entries):
-        if e.is_constant():
-            num[i] = op(num[i], float(e))
-        else:
-            sym.setdefault(i, []).append(e)
+def violation_measure(r: cs.SX, lo: cs.SX, up: cs.SX) -> cs.SX:
+    """``max_i max(lo_i − r_i, r_i − up_i, 0) / max(1, |r_i|)``; ``inf`` when any ``r_i`` is NaN or inf.
 
-
-def _bounds_vector(num: np.ndarray, sym: Dict[int, List[cs.SX]], op) -> cs.SX:
-    """Column of bounds: numeric entries, replaced by ``op`` (fmax/fmin) of the symbolic ones where present."""
-    out = cs.SX(cs.DM(num))
-    if sym:
-        keys = sorted(sym)
-        values = []
-        for i in keys:
-            e = sym[i][0]
-            for other in sym[i][1:]:
-                e = op(e, other)
-            if np.isfinite(num[i]):
-                e = op(e, float(num[i]))
-            values.append(e)
-        out[keys] = cs.vertcat(*values)
-    return out
+    C's ``fmax`` drops a NaN operand, so a NaN row would pass unnoticed; the sum
+    of the rows carries any NaN or inf, and ``s − s`` is 0 only when it is finite.
+    """
+    if r.numel() == 0:
+        return cs.SX(0)
+    v = cs.mmax(cs.vertcat(cs.SX(0), cs.fmax(lo - r, r - up) / cs.fmax(1.0, cs.fabs(r))))
+    s = cs.sum1(r)
+    return cs.if_else(s - s == 0, v, np.inf)
 
 
 class QuadraticCostUnconstrained(Optimization):

@@ -48,14 +48,15 @@ def obstacle_at(t) -> np.ndarray:
 
 
 def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> dict:
-    """Run the closed loop; return the final goal distance and the minimum true clearance (m)."""
+    """Run the closed loop; return the final goal distance and the minimum true clearance (m), and
+    the failed cycles (index, status)."""
     solver = build_mpc()
     goals = [(0.0, np.array([1.6, 0.0])), (6.0, np.array([1.6, 0.6]))]  # (from time, goal)
     duration = 10.0 if quick else 14.0
     y = np.array([0.0, 0.0])
     rng = np.random.default_rng(0)
     prev = None
-    log_t, log_y, log_obs, times = [], [], [], []
+    log_t, log_y, log_obs, times, failed = [], [], [], [], []
     progress = C.Progress(NAME, int(duration / DT), every=20)
     for k in range(int(duration / DT)):
         t = k * DT
@@ -69,6 +70,8 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         s = time.perf_counter()
         sol = solver.solve()
         times.append(time.perf_counter() - s)
+        if not solver.did_solve():
+            failed.append((k, solver.status.status))
         prev = {"y": np.asarray(sol["point_mass/y"]), "dy": np.asarray(sol["point_mass/dy"])}
         # The plant: first velocity only, plus a little drift the model does not know.
         y = y + DT * prev["dy"][:, 0] + rng.normal(0.0, 0.002, 2)
@@ -91,7 +94,7 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     ax[1].set(xlabel="t [s]", ylabel="distance to obstacle surface [m]")
     files = [C.save(fig, outdir / "mpc.png", gui)]
     return {"final_goal_error_m": float(np.linalg.norm(y - goals[-1][1])),
-            "min_clearance_m": float(clearance.min()), "cycles": len(times),
+            "min_clearance_m": float(clearance.min()), "cycles": len(times), "failed_cycles": failed,
             "median_solve_ms": float(1e3 * np.median(times)), "files": files}
 
 

@@ -97,6 +97,19 @@ class BufferedFunction:
         self._trigger()
         return self.outputs
 
+    def run(self) -> int:
+        """Evaluate on the bound arrays; return the function's return code (0: success).
+
+        A generated function reports failure only through this code (its outputs then keep
+        their previous values), so every caller that can fail must read it.
+        """
+        self._trigger()
+        return self._buffer.ret()
+
+    def stats(self) -> dict:
+        """The function's statistics of the last evaluation (a plugin's ``return_status``, ``iter_count``, ...)."""
+        return self._buffer.stats()
+
 
 def _bindable(a: np.ndarray, size: int, name: str) -> np.ndarray:
     if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.size == size):

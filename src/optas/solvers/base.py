@@ -1,29 +1,49 @@
-"""The solver base class: seeds and parameters by label, results by label.
+"""The solver base class: seeds and parameters by label, results by label, one meaning of solved.
 
 A backend subclasses :class:`Solver` and implements :meth:`Solver.setup`
-(returns ``self``) and :meth:`Solver._solve` (returns the optimal stacked ``x``
-as a NumPy vector, leaving the backend's status in ``self._stats`` with a
-``success`` flag); :meth:`Solver.stats`, :meth:`Solver.did_solve` and
-:meth:`Solver.number_of_iterations` read that dict and may be overridden. Everything else — label lookup, shape
-checks, the result dict, interpolation, constraint reports — lives here and
-works through index slices precomputed once at construction.
+(returns ``self``) and :meth:`Solver._solve` (returns the stacked ``x`` as a
+NumPy vector and leaves a :class:`~optas.solvers.status.BackendReport` in
+``self._report``; a backend written for the published package may instead
+leave a dict with ``success`` in ``self._stats``). :meth:`Solver.solve` does
+the rest for every backend alike:
+
+1. bounds that cannot hold together at these parameters (a fixed value
+   outside its limits beyond ``feasibility_tol``, see :mod:`optas.bounds`) fail
+   the solve as infeasible before the backend is called, naming the entry;
+2. the backend solves; an exception it raises fails this solve only;
+3. the returned point is measured against every bound and row (scaled by
+   ``max(1, |value|)``): *solved* means the backend converged **and** that
+   violation is within ``feasibility_tol``;
+4. the :class:`~optas.solvers.status.SolveStatus` describes this solve only;
+   with ``error_on_fail`` a failure raises :class:`~optas.exceptions.SolveError`
+   (:class:`~optas.exceptions.InfeasibleError` for conflicting bounds).
+
+Label lookup, shape checks, the result dict, interpolation and constraint
+reports work through index slices precomputed once at construction.
 """
 
 from __future__ import annotations
 
 import abc
 import math
+import time
+import warnings
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Tuple, Union
+from typing import Callable, Dict, List, Optional, Tuple
 
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ProblemTypeError, ShapeError, unknown_name
+from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..models import RobotModel
 from ..optimization import Optimization, Violation
 from ..sx_container import SXContainer
 from ._dm import DMView
+from ._numeric import BufferedFunction
+from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
+
+#: conflicts named in a status text (the rest are counted; all are in ``status.conflicts``)
+_CONFLICTS_SHOWN = 3
 
 
 @dataclass(frozen=True)
@@ -64,15 +84,21 @@ class Solver(abc.ABC):
 
     Args:
         optimization: the problem from :meth:`OptimizationBuilder.build`.
-        error_on_fail: raise ``RuntimeError`` (with the solver's status) when a solve fails.
+        error_on_fail: raise :class:`~optas.exceptions.SolveError` (a ``RuntimeError``, carrying the
+            :class:`~optas.solvers.status.SolveStatus`) when a solve fails.
+        feasibility_tol: largest bound or constraint violation of a solved answer, each row's
+            divided by ``max(1, |row value|)``; also how far a fixed value may lie outside its limits.
     """
 
     #: problem classes this backend accepts (``None``: all of them)
     accepted_problem_types: Optional[tuple] = None
 
-    def __init__(self, optimization: Optimization, error_on_fail: bool = False):
+    def __init__(self, optimization: Optimization, error_on_fail: bool = False, feasibility_tol: float = 1e-6):
         self.opt = optimization
         self.error_on_fail = bool(error_on_fail)
+        if not feasibility_tol > 0:
+            raise ValueError(f"feasibility_tol must be positive, got {feasibility_tol!r}")
+        self.feasibility_tol = float(feasibility_tol)
         self._check_problem_type()
         nx, np_ = optimization.nx, optimization.np
         self._x0 = np.zeros(nx)
@@ -87,6 +113,11 @@ class Solver(abc.ABC):
                               for label, idx in self._output_plan]
         self._x_opt: Optional[np.ndarray] = None
         self._stats: dict = {}
+        self._report: Optional[BackendReport] = None
+        self._status: Optional[SolveStatus] = None
+        self._warned_unused: set = set()
+        self._conflict_check = self._make_conflict_check()
+        self._violation_check: Optional[BufferedFunction] = None
         self._is_setup = False
 
     # -------------------------------------------------------------- problem type
@@ -135,7 +166,7 @@ class Solver(abc.ABC):
                 # Label used by older releases of the published package.
                 self._p_alias[f"{model.get_name()}/P"] = model.state_parameter_name(0)
 
-    def _write(self, target: np.ndarray, slot: _Slot, key: str, value) -> None:
+    def _write(self, target: np.ndarray, slot: _Slot, key: str, value, parameters: bool = False) -> None:
         a = value if type(value) is np.ndarray and value.dtype == np.float64 else _to_array(value, key)
         m, n = slot.shape
         if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
@@ -151,9 +182,27 @@ class Solver(abc.ABC):
             raise ShapeError(f"{key!r}: expected shape {m}×{n}{full}, got {a.shape}")
         # The sum is the cheap test; it can overflow on finite entries, so the exact test confirms.
         if not math.isfinite(flat.sum()) and not np.isfinite(flat).all():
-            bad = int(np.flatnonzero(~np.isfinite(flat))[0])
-            raise ValueError(f"{key!r}: entry {bad} is {flat[bad]}; seeds and parameters must be finite")
+            self._check_non_finite(slot, key, flat, parameters)
         target[slot.start: slot.start + slot.size] = flat
+
+    def _check_non_finite(self, slot: _Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
+        """Refuse NaN/inf where the problem uses the value; warn once per label where nothing does."""
+        bad = np.flatnonzero(~np.isfinite(flat))
+        m = slot.shape[0]
+        if parameters:
+            used = self.opt.parameter_used()[slot.start + bad]
+            if not used.any():
+                if key not in self._warned_unused:
+                    self._warned_unused.add(key)
+                    k = int(bad[0])
+                    warnings.warn(f"optas: parameter {key!r} entry [{k % m},{k // m}] is {flat[k]}; no expression "
+                                  "of the problem uses it, so it is passed on unused", RuntimeWarning, stacklevel=4)
+                return
+            bad = bad[used]
+        k = int(bad[0])
+        what = "parameter" if parameters else "seed"
+        raise NonFiniteValueError(f"{key!r}: entry [{k % m},{k // m}] is {flat[k]}; a {what} the problem uses "
+                                  "must be finite")
 
     def reset_initial_seed(self, x0: Dict[str, object]) -> None:
         """Set the initial guess by decision-variable label (model state names accepted); missing labels are zero."""
@@ -176,7 +225,7 @@ class Solver(abc.ABC):
                 if key in self._x_slots or key in self._x_alias:
                     raise KeyError(f"{key!r} is a decision variable; set its guess with reset_initial_seed")
                 raise unknown_name("parameter", key, self._p_slots)
-            self._write(self._p, slot, key, value)
+            self._write(self._p, slot, key, value, parameters=True)
 
     # ------------------------------------------------------------------ results
 
@@ -204,22 +253,133 @@ class Solver(abc.ABC):
         return plan
 
     def solve(self) -> Dict[str, cs.DM]:
-        """Solve from the current seed and parameters; return every variable and model state by label."""
+        """Solve from the current seed and parameters; return every variable and model state by label.
+
+        After a failure the dict holds the backend's last iterate where it has one, else the seed
+        (:attr:`status` says which, and what failed).
+        """
         if not self._is_setup:
             raise RuntimeError(f"{type(self).__name__}.solve() called before setup()")
-        x = np.asarray(self._solve(), dtype=float).ravel()  # _solve hands over a fresh array: no second copy
+        start = time.perf_counter()
+        if self._status is not None:
+            self._status.expire()
+        self._report = None
+        conflicts: list = []
+        conflict = self._conflict_check() if self._conflict_check is not None else 0.0
+        if conflict > self.feasibility_tol:
+            x = self._x0.copy()
+            conflicts = self.opt.describe_bounds_conflicts(self._p, self.feasibility_tol)
+            report = BackendReport(False, None, {}, SEED, failure=_conflict_text(conflicts, conflict))
+        else:
+            try:
+                x = np.asarray(self._solve(), dtype=float).ravel()  # a fresh array: no second copy
+            except Exception as e:  # a backend that raises fails this solve, never the caller's loop
+                x = self._x0.copy()
+                report = BackendReport(False, None, {}, SEED, failure=f"backend error: {type(e).__name__}: {e}")
+            else:
+                report = self._report if self._report is not None else self._published_report()
+        violation = report.max_violation if report.max_violation is not None else self._violation(x)
+        success = bool(report.converged) and violation <= self.feasibility_tol
+        failure, text = None, report.status
+        if not success:
+            failure, text = self._failure_words(report, violation, x)
+            self._forget_warm_start()
+        # a failure text starts with its category: "backend error: ...", "infeasible bounds: ..."
+        self._status = SolveStatus(success, text, failure.split(":")[0] if failure else None, violation,
+                                   time.perf_counter() - start, report.result, report.stats, report.iterations_key,
+                                   conflicts)
         self._x_opt = x
-        if self.error_on_fail and not self.did_solve():
-            raise RuntimeError(f"{type(self).__name__} failed: {self._status_text()}")
+        if self.error_on_fail and not success:
+            error = InfeasibleError if conflicts else SolveError
+            raise error(f"{type(self).__name__} failed: {self._status.status}", self._status, self,
+                        **({"conflicts": conflicts} if conflicts else {}))
         nx = x.size
         self._xp[:nx] = x
         self._xp[nx:] = self._p
         # CasADi's DM constructor costs about as much as a small solve; DMView copies the values in directly.
         return {label: view() for label, view in self._result_views}
 
-    def _status_text(self) -> str:
-        s = self.stats() or {}
-        return str(s.get("return_status", s.get("status", s.get("message", "unknown status"))))
+    @property
+    def status(self) -> Optional[SolveStatus]:
+        """The :class:`~optas.solvers.status.SolveStatus` of the last solve (``None`` before the first)."""
+        return self._status
+
+    def _make_conflict_check(self) -> Optional[Callable[[], float]]:
+        """``() → float``: the bounds conflict at the current parameters (``None`` when it is always 0)."""
+        opt = self.opt
+        if opt.bounds_conflict_is_constant():
+            value = float(cs.evalf(opt.bounds_conflict))
+            return (lambda: value) if value > 0 else None
+        check = BufferedFunction(opt.bounds_conflict_function(), inputs={0: self._p})
+        out = check.outputs[0]
+
+        def evaluate() -> float:
+            check._trigger()
+            return float(out[0])
+        return evaluate
+
+    def _finish_setup(self, measures_violation: bool = True) -> None:
+        """End of every backend's ``setup()``: build what :meth:`solve` evaluates, so the loop builds nothing.
+
+        Args:
+            measures_violation: False for a backend whose reports carry ``max_violation``.
+        """
+        if measures_violation and self._violation_check is None:
+            self._violation_check = BufferedFunction(self.opt.violation_function(), inputs={1: self._p})
+        self._is_setup = True
+
+    def _violation(self, x: np.ndarray) -> float:
+        """The scaled bound/constraint violation at ``x`` and the current parameters."""
+        if x.size != self.opt.nx:
+            return math.inf
+        if self._violation_check is None:  # a backend that did not call _finish_setup
+            self._violation_check = BufferedFunction(self.opt.violation_function(), inputs={1: self._p})
+        check = self._violation_check
+        check.inputs[0][:] = x
+        check._trigger()
+        return float(check.outputs[0][0])
+
+    def _published_report(self) -> BackendReport:
+        """The report of a backend written for the published package: its ``self._stats`` dict."""
+        stats = dict(self._stats or {})
+        return BackendReport(bool(stats.get("success", False)), stats.get("return_status"), stats, SOLUTION,
+                             self.iterations_key)
+
+    def _failure_words(self, report: BackendReport, violation: float, x: np.ndarray) -> Tuple[str, str]:
+        """``(failure, status text)`` of a failed solve, in words."""
+        backend = report.status
+        if backend is None and not callable(report.stats):
+            backend = report.stats.get("return_status")
+        if report.failure is not None:
+            return report.failure, report.failure if backend is None else f"{report.failure} (backend: {backend})"
+        if not report.converged:
+            backend = backend if backend is not None else _read_status(report)
+            return failure_category(backend), f"{failure_category(backend)} (backend: {backend})"
+        worst = self._worst_row(x)
+        return ("constraints violated",
+                f"constraints violated at the returned point: {worst} (scaled violation {violation:.3g}, "
+                f"tolerance {self.feasibility_tol:g}); backend: {backend if backend is not None else _read_status(report)}")
+
+    def _worst_row(self, x: np.ndarray) -> str:
+        """Name and values of the bound or row that ``x`` violates most (scaled), for messages."""
+        opt = self.opt
+        if not np.all(np.isfinite(x)):
+            k = int(np.flatnonzero(~np.isfinite(x))[0])
+            return f"{opt.x_entry_name(k)} is {x[k]}"
+        lbx, ubx, lbg, ubg = (np.asarray(v).ravel() for v in opt.bounds_function()(self._p))
+        g = np.asarray(opt.g_function()(x, self._p)).ravel() if opt.ng else np.zeros(0)
+        if not np.all(np.isfinite(g)):
+            k = int(np.flatnonzero(~np.isfinite(g))[0])
+            return f"constraint {opt.g_row_name(k)} is {g[k]}"
+        r, lo, up = np.concatenate([x, g]), np.concatenate([lbx, lbg]), np.concatenate([ubx, ubg])
+        with np.errstate(invalid="ignore"):
+            v = np.maximum(lo - r, r - up) / np.maximum(1.0, np.abs(r))
+        k = int(np.nanargmax(v))
+        name = opt.x_entry_name(k) if k < x.size else f"constraint {opt.g_row_name(k - x.size)}"
+        return f"{name} = {r[k]:.10g} outside [{lo[k]:.10g}, {up[k]:.10g}]"
+
+    def _forget_warm_start(self) -> None:
+        """Called after a failed solve: a backend drops warm-start data that came from it."""
 
     # ------------------------------------------------------------ the backend
 
@@ -232,24 +392,23 @@ class Solver(abc.ABC):
         """Solve with ``self._x0`` and ``self._p``; return the optimal stacked ``x`` as a new array
         (the caller keeps it: never an internal buffer that the next solve overwrites)."""
 
-    #: key of the iteration count in :attr:`_stats` (backends name it differently)
+    #: key of the iteration count in the backend's statistics (backends name it differently)
     iterations_key: str = "iter_count"
 
     def stats(self) -> dict:
-        """Backend statistics of the last solve; ``success`` and ``return_status`` are always there.
-
-        A backend fills ``self._stats`` in :meth:`_solve`; override for anything more.
-        """
-        return self._stats
+        """Statistics of the last solve only: the backend's own, with ``success`` (as :meth:`did_solve`),
+        ``return_status`` (the backend's text on success, what failed otherwise), ``max_violation``,
+        ``solve_time`` (s), ``result`` and ``failure`` (see :class:`~optas.solvers.status.SolveStatus`)."""
+        return self._status.as_stats() if self._status is not None else {}
 
     def did_solve(self) -> bool:
-        """True when the last solve succeeded (``stats()["success"]``)."""
-        return bool(self._stats.get("success", False))
+        """True when the last solve converged and its answer holds every bound and constraint to
+        ``feasibility_tol``."""
+        return self._status is not None and self._status.success
 
     def number_of_iterations(self) -> int:
         """Iterations of the last solve (``-1`` when the backend does not report them)."""
-        it = self._stats.get(self.iterations_key)
-        return int(it) if it is not None else -1
+        return self._status.iterations if self._status is not None else -1
 
     # ------------------------------------------------------------ evaluation
 
@@ -264,7 +423,7 @@ class Solver(abc.ABC):
                         slot = slots.get(alias) if isinstance(alias, str) else alias
                     if slot is None:
                         raise unknown_name(kind, key, list(slots) + list(aliases))
-                    self._write(out, slot, key, v)
+                    self._write(out, slot, key, v, parameters=kind == "parameter")
                 return out
             a = _to_array(value, kind).flatten()
             if a.size != size:
@@ -345,3 +504,16 @@ def _who_can_solve(opt: Optimization) -> str:
                 "piqp) or any NLP plugin, or ScipyMinimizeSolver")
     return ("CasADiSolver with an NLP plugin (ipopt, sqpmethod, blocksqp, fatrop, uno, ...) or ScipyMinimizeSolver "
             "(SLSQP, trust-constr, COBYLA or COBYQA when it has constraints)")
+
+
+def _read_status(report: BackendReport) -> str:
+    stats = report.stats() if callable(report.stats) else report.stats
+    return str(stats.get("return_status", stats.get("status", stats.get("message", "unknown status"))))
+
+
+def _conflict_text(conflicts: list, amount: float) -> str:
+    if not conflicts:  # the measure and the description disagree only through round-off
+        return f"infeasible bounds (scaled conflict {amount:.3g})"
+    shown = "; ".join(str(c) for c in conflicts[:_CONFLICTS_SHOWN])
+    more = len(conflicts) - _CONFLICTS_SHOWN
+    return f"infeasible bounds: {shown}" + (f" (and {more} more)" if more > 0 else "")

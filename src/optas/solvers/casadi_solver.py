@@ -8,9 +8,12 @@ import casadi as cs
 import numpy as np
 
 from ..exceptions import ProblemTypeError, SolverNotAvailableError
-from ..optimization import (MixedIntegerNonlinearCostNonlinearConstrained, QuadraticCostLinearConstraints,
-                            QuadraticCostUnconstrained)
+from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
+from .casadi_options import (NO_ITERATE_WHEN_INFEASIBLE, STATUS_NAMES, named_status, native_stdout_silenced,
+                             plugin_options)
+from .fast_path import _message
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
 NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
                "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
@@ -23,13 +26,6 @@ MIXED_INTEGER_QP = ("gurobi", "cplex")
 MIXED_INTEGER_LP = ("gurobi", "cplex", "highs", "cbc")
 #: conic plugins that solve LPs only (no quadratic term)
 LP_ONLY = ("cbc", "clp")
-
-#: options a plugin needs to run on this CasADi build (see the project's environment notes);
-#: applied only when the user gives no value of their own
-_PLUGIN_DEFAULTS = {
-    "blocksqp": {"linsol": "ldl"},  # its default linear solver (MA27) is not shipped
-    "fatrop": {"structure_detection": "none"},  # 'auto' needs an optimal-control layout
-}
 
 _INSTALL_HINTS = {
     "knitro": "install Artelys Knitro and put its library on LD_LIBRARY_PATH (KNITRODIR)",
@@ -58,20 +54,23 @@ class CasADiSolver(Solver):
 
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
-              feasibility_tol: float = 1e-6) -> "CasADiSolver":
+              feasibility_tol: Optional[float] = None) -> "CasADiSolver":
         """Create the backend.
 
         Args:
             solver_name: an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a QP
                 plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
-            solver_options: options passed to the plugin (copied, never mutated).
+            solver_options: options passed to the plugin (copied, never mutated). They go over
+                optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
+                solve unless you set a print option), tight enough that a solved answer holds its
+                constraints (OSQP: ``eps`` 1e-8), and what a plugin needs to run here. ``error_on_fail: True`` here means the same as the solver's own
+                ``error_on_fail``: a failed solve raises :class:`~optas.exceptions.SolveError`.
             warm_start_duals: start each solve from the previous successful solve's multipliers
                 (primal start: the seed from :meth:`reset_initial_seed`).
             fast: the control-loop fast path: the whole solve (bounds, QP data, plugin,
                 feasibility check) runs as native calls on shared preallocated buffers; see
-                :mod:`optas.solvers.fast_path`.
-                On success :meth:`stats` holds only ``success``/``return_status``; a failed
-                fast solve is re-run through the plugin's normal call to report its status.
+                :mod:`optas.solvers.fast_path`. It reports exactly as the normal path does; the
+                plugin's statistics (and iteration count) are read only when asked for.
             compile: generate C for the fast path, compile it with gcc and cache it on disk by a
                 hash of the problem (needs a C compiler, else it runs interpreted with a warning).
                 For an NLP plugin the cost, constraints and their first and second derivatives
@@ -79,19 +78,24 @@ class CasADiSolver(Solver):
                 plugins that take derivative functions as options (sqpmethod, ipopt, bonmin,
                 feasiblesqpmethod) exactly the ones the plugin would build, in ``x`` only (see
                 :func:`optas.codegen.compiled_nlp`). A QP plugin with C code generation
-                (``qrqp``) is compiled loop and all, for the others the QP data is.
-            feasibility_tol: largest violation the fast path accepts as solved.
+                (``qrqp``) is compiled loop and all, for the others the QP data is. A compiled
+                loop reports no iteration count (``-1``).
+            feasibility_tol: the solver's :attr:`feasibility_tol` (default: as constructed, 1e-6).
         """
         if compile and not fast:
             raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
-        options = dict(solver_options or {})
-        for key, value in _PLUGIN_DEFAULTS.get(solver_name, {}).items():
-            options.setdefault(key, value)
+        if feasibility_tol is not None:
+            if not feasibility_tol > 0:
+                raise ValueError(f"feasibility_tol must be positive, got {feasibility_tol!r}")
+            self.feasibility_tol = float(feasibility_tol)
+        user = dict(solver_options or {})
+        if user.pop("error_on_fail", False):
+            self.error_on_fail = True
+        options = plugin_options(solver_name, user)
         self.solver_name = solver_name
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
         self._lam_g = None
-        self._stats: dict = {}
         self.num_backend_builds = getattr(self, "num_backend_builds", 0)
         is_mi = isinstance(self.opt, MixedIntegerNonlinearCostNonlinearConstrained)
         if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
@@ -104,19 +108,22 @@ class CasADiSolver(Solver):
                 f"unknown CasADi solver {solver_name!r}; installed NLP plugins: {', '.join(plugins['nlp'])}; "
                 f"QP plugins: {', '.join(plugins['qp'])}"
             )
-        self.num_backend_builds += 1
         self._bounds = self.opt.bounds_function()
         self._fast = None
+        self._solver = None
         if fast:
             from .fast_path import FastCall
 
-            make = self._make_plugin
-            self._fast = FastCall(self.opt, self._kind, make, self._options,
-                                  compile=bool(compile),
-                                  feasibility_tol=feasibility_tol)
+            self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile))
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
-        self._is_setup = True
+        else:
+            # Failures come back as statuses: with error_on_fail a plugin raises, and CasADi's
+            # exception then carries no statistics of the solve.
+            with native_stdout_silenced():
+                self._solver = self._make_plugin(dict(self._options, error_on_fail=False))
+        self.num_backend_builds += 1
+        self._finish_setup(measures_violation=self._fast is None)
         return self
 
     def _require(self, kind: str, name: str) -> None:
@@ -135,6 +142,7 @@ class CasADiSolver(Solver):
             options.setdefault("discrete", self.opt.discrete())
         # optas never reads the parameters' multipliers; computing them costs a gradient in p per solve.
         options.setdefault("calc_lam_p", False)
+        options.setdefault("print_time", False)  # every nlpsol prints a timing table per solve by default
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
         if compile:
             from ..codegen import compiled_nlp
@@ -147,7 +155,6 @@ class CasADiSolver(Solver):
         self._kind = "nlp"
         self._options = options
         self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
-        self._solver = self._make_plugin(options)
 
     def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
         self._require("qp", name)
@@ -180,7 +187,6 @@ class CasADiSolver(Solver):
         self._kind = "qp"
         self._options = options
         self._make_plugin = lambda opts: cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, opts)
-        self._solver = self._make_plugin(options)
 
     def _is_constant_zero_hessian(self) -> bool:
         P = self.opt.quadratic_cost_terms()[0]
@@ -188,16 +194,17 @@ class CasADiSolver(Solver):
 
     def _solve(self) -> np.ndarray:
         if self._fast is not None:
-            x, lam_x, lam_g, ok, violation = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
-            if ok:
-                if self._warm_start_duals:
-                    self._fast_lam_x, self._fast_lam_g = lam_x, lam_g
-                self._stats = {"success": True, "return_status": "solved (fast path)",
-                               "max_violation": violation}
-                return x
-            self._fast_lam_x[:] = 0.0
-            self._fast_lam_g[:] = 0.0
-            # Re-run through the plugin's normal call: it reports the real status.
+            x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
+            if self.solver_name in STATUS_NAMES:
+                stats, name = report.stats, self.solver_name
+                report = report._replace(stats=(lambda: named_status(name, stats())) if callable(stats)
+                                         else named_status(name, stats))
+            if not report.converged and self._no_iterate(report.stats):
+                x, report = self._x0.copy(), report._replace(result=SEED)
+            self._report = report
+            if self._warm_start_duals and report.converged:
+                self._fast_lam_x, self._fast_lam_g = lam_x, lam_g
+            return x
         lbx, ubx, lbg, ubg = self._bounds(self._p)
         args = {"x0": self._x0, "lbx": lbx, "ubx": ubx}
         if self._kind == "nlp":
@@ -209,21 +216,32 @@ class CasADiSolver(Solver):
             args.update(lam_x0=self._lam_x, **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
         try:
             out = self._solver(**args)
-            self._stats = dict(self._solver.stats())
         except RuntimeError as e:
-            # Some plugins (qpoases, osqp, ...) raise on infeasibility instead of returning a status;
-            # keep the status, forget the multipliers, so the next solve starts clean.
-            self._stats = {"success": False, "return_status": f"backend error: {e}".strip()}
-            try:
-                self._stats.update({k: v for k, v in self._solver.stats().items() if k != "success"})
-                self._stats["success"] = False
-            except Exception:
-                pass
-            self._lam_x = self._lam_g = None
+            # Raised before solving (numbers it refuses): the plugin's statistics are of an earlier call.
+            self._report = BackendReport(False, None, {}, SEED, failure=f"backend error: {_message(e)}")
             return self._x0.copy()
-        if self.did_solve():
+        stats = named_status(self.solver_name, dict(self._solver.stats()))
+        converged = bool(stats.get("success", False))
+        if converged:
             self._lam_x = out["lam_x"]
             self._lam_g = out["lam_g"] if self._kind == "nlp" else out["lam_a"]
-        else:
-            self._lam_x = self._lam_g = None  # multipliers of a failed solve are no warm start
-        return out["x"].full().flatten()
+        elif self._no_iterate(stats):
+            self._report = BackendReport(False, str(stats.get("return_status", "")), stats, SEED)
+            return self._x0.copy()
+        self._report = BackendReport(converged, str(stats.get("return_status", "")), stats,
+                                     SOLUTION if converged else LAST_ITERATE)
+        return out["x"].full().ravel()
+
+    def _no_iterate(self, stats) -> bool:
+        """True when this plugin's ``x`` of a failed solve is no iterate (see ``NO_ITERATE_WHEN_INFEASIBLE``)."""
+        if self.solver_name not in NO_ITERATE_WHEN_INFEASIBLE:
+            return False
+        stats = stats() if callable(stats) else stats
+        return "infeasible" in str(stats.get("return_status", "")).lower()
+
+    def _forget_warm_start(self) -> None:
+        """Multipliers of a failed solve are no warm start."""
+        self._lam_x = self._lam_g = None
+        if self._fast is not None:
+            self._fast_lam_x = np.zeros(self.opt.nx)
+            self._fast_lam_g = np.zeros(self._fast.n_lam_g)

@@ -22,6 +22,7 @@ from ..exceptions import SolverNotAvailableError
 from ..optimization import Optimization
 from ._numeric import BufferedFunction
 from .base import Solver, qp_unsupported_reason
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
 _DEFAULT_OPTIONS = {"show_progress": False}
 
@@ -61,12 +62,11 @@ class CVXOPTSolver(Solver):
         self._data = BufferedFunction(cs.Function("cvxopt_data", [self.opt.p], [H, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
         self._H_pattern, self._A_pattern = self._data.patterns[0], self._data.patterns[2]
         self._m = A.shape[0]
-        self._stats: dict = {}
-        self._is_setup = True
+        self._finish_setup()
         return self
 
-    def _fail(self, status: str) -> np.ndarray:
-        self._stats = {"status": status, "return_status": status, "success": False, "iterations": 0}
+    def _fail(self, failure: str) -> np.ndarray:
+        self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
         return self._x0.copy()
 
     def _solve(self) -> np.ndarray:
@@ -74,10 +74,7 @@ class CVXOPTSolver(Solver):
         n = self.opt.nx
         Hx, q, Ax, lba, uba = (a.copy() for a in self._data(self._p))
         if not (np.all(np.isfinite(Hx)) and np.all(np.isfinite(q)) and np.all(np.isfinite(Ax))):
-            return self._fail("problem data not finite (NaN or inf in P, q or A at these parameters)")
-        bad = np.flatnonzero(lba > uba)
-        if bad.size:
-            return self._fail(f"primal infeasible (lower bound above upper bound in constraint row {int(bad[0])})")
+            return self._fail("numerical error: problem data not finite (NaN or inf in P, q or A at these parameters)")
 
         eq = np.isfinite(lba) & (lba == uba)
         up = np.isfinite(uba) & ~eq
@@ -109,13 +106,15 @@ class CVXOPTSolver(Solver):
             sol = cvx.solvers.qp(**args, solver=self._qp_solver, options=dict(self._options))
         except (ValueError, ArithmeticError, TypeError) as e:
             # e.g. "Rank(A) < p or Rank([P; A; G]) < n": redundant equalities or an unbounded direction
-            return self._fail(f"cvxopt error: {e}")
-        self._stats = {k: sol.get(k) for k in ("status", "iterations", "primal objective", "dual objective", "gap",
-                                               "relative gap", "primal infeasibility", "dual infeasibility")}
-        self._stats["return_status"] = sol["status"]
-        self._stats["success"] = sol["status"] == "optimal"
+            return self._fail(f"backend error: cvxopt: {e}")
+        stats = {k: sol.get(k) for k in ("status", "iterations", "primal objective", "dual objective", "gap",
+                                         "relative gap", "primal infeasibility", "dual infeasibility")}
+        stats["return_status"] = sol["status"]
+        converged = sol["status"] == "optimal"
         x = sol["x"]
         if x is None:
-            self._stats["success"] = False
+            self._report = BackendReport(False, sol["status"], stats, SEED, self.iterations_key)
             return self._x0.copy()
+        self._report = BackendReport(converged, sol["status"], stats, SOLUTION if converged else LAST_ITERATE,
+                                     self.iterations_key)
         return np.array(x).flatten()

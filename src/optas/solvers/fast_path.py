@@ -9,8 +9,14 @@ function: the whole solve is one native call. Any other plugin keeps its own
 native loop, and the solve is a chain of three buffered calls that share
 their arrays (data → plugin → check), so nothing is copied between them.
 
-A solve counts as successful when the plugin did not report failure and the
-result satisfies every bound and constraint to ``feasibility_tol``.
+Every call's return code is read. The plugin runs with ``error_on_fail``, so a
+failure is an exception: when the plugin ran and failed ("process failed"),
+its statistics and its last iterate are this solve's; any other exception
+(bad numbers) is a backend error and the seed is returned. A compiled loop
+that fails (a nonzero return code, its outputs left as they were) is solved
+again through the interpreted chain, which reports the status and the last
+iterate. A success is measured by the check like any other
+(:func:`optas.optimization.violation_measure`), and the solver base decides.
 """
 
 from __future__ import annotations
@@ -22,11 +28,17 @@ import casadi as cs
 import numpy as np
 
 from ..codegen import compile_function, find_compiler
-from ..optimization import Optimization
+from ..optimization import Optimization, violation_measure
 from ._numeric import BufferedFunction
+from .casadi_options import native_stdout_silenced
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
 #: the plugin's numeric inputs that the data function provides, in its output order
-_DATA_NAMES = {"qp": ("h", "g", "a", "lba", "uba", "lbx", "ubx"), "nlp": ("lbx", "ubx", "lbg", "ubg")}
+# (for a QP, "b" — the constant of the linear rows g = A x + b — goes to the check only)
+_DATA_NAMES = {"qp": ("h", "g", "a", "lba", "uba", "lbx", "ubx", "b"), "nlp": ("lbx", "ubx", "lbg", "ubg")}
+
+#: what every fast result looks like: ``(x, lam_x, lam_g, report)``
+FastResult = Tuple[np.ndarray, np.ndarray, np.ndarray, BackendReport]
 
 
 class FastCall:
@@ -36,18 +48,18 @@ class FastCall:
         opt: the built problem.
         kind: ``"nlp"`` (an ``nlpsol`` plugin) or ``"qp"`` (a ``conic`` plugin).
         make_plugin: creates the plugin Function from an options dict.
-        options: plugin options (``error_on_fail`` is forced on: failures surface as exceptions).
+        options: plugin options (``error_on_fail`` is set here: a failure is an exception, the one
+            signal that costs nothing on success).
         compile: generate and compile C code (cached on disk).
-        feasibility_tol: largest bound/constraint violation accepted as solved.
     """
 
     def __init__(self, opt: Optimization, kind: str, make_plugin: Callable[[dict], cs.Function], options: dict,
-                 compile: bool = False, feasibility_tol: float = 1e-6):
+                 compile: bool = False):
         self.kind = kind
-        self.feasibility_tol = float(feasibility_tol)
         options = dict(options)
         options["error_on_fail"] = True
-        self.plugin = make_plugin(options)
+        with native_stdout_silenced():
+            self.plugin = make_plugin(options)
         self.compiled = "no"
         self.n_lam_g = (opt.qp_function(bounds_as_rows=False).size1_out(2) if kind == "qp" else opt.ng)
         self._sizes = [opt.nx, opt.np, opt.nx, self.n_lam_g]
@@ -63,11 +75,11 @@ class FastCall:
                 self.compiled = "solver loop and problem functions"
             except Exception:
                 pass  # this plugin's loop has no C code generation: it keeps its native loop
-        if self._single is None:
-            if want:
-                data, check = compile_function(data), compile_function(check)
-                self.compiled = "problem functions"
-            self._chain(data, check)
+        if self._single is None and want:
+            data, check = compile_function(data), compile_function(check)
+            self.compiled = "problem functions"
+        # With a compiled loop the interpreted chain stays, to report why the loop failed.
+        self._chain(data, check)
 
     # ------------------------------------------------------------------ building
 
@@ -78,13 +90,15 @@ class FastCall:
         lbx, ubx, lbg, ubg = opt.bounds_function()(p)
         if kind == "qp":
             H, h, A, lba, uba = opt.qp_function(bounds_as_rows=False)(p)
-            return cs.Function("optas_qp_data", [p], [H, h, A, lba, uba, lbx, ubx])
+            b = opt.b(p) if opt.nlin else cs.SX(0, 1)
+            return cs.Function("optas_qp_data", [p], [H, h, A, lba, uba, lbx, ubx, cs.densify(b)])
         return cs.Function("optas_bounds", [p], [lbx, ubx, lbg, ubg])
 
     def _check_function(self, opt: Optimization, kind: str) -> cs.Function:
-        """``(x, rows or A's nonzeros, bounds) →`` the largest bound or constraint violation.
+        """``(x, g or A's nonzeros, bounds[, b]) →`` the scaled violation of the standard form.
 
-        Infinite bounds give -inf terms, which mmax ignores.
+        For a QP the rows are ``g = A x + b`` against ``lbg = lba + b``, ``ubg = uba + b``, so
+        the measure is the one every other path uses (each row scaled by ``max(1, |g|)``).
         """
         x = cs.SX.sym("x", opt.nx)
         lbx, ubx = cs.SX.sym("lbx", opt.nx), cs.SX.sym("ubx", opt.nx)
@@ -92,19 +106,21 @@ class FastCall:
         if kind == "qp":
             sp = self.plugin.sparsity_in("a")
             a = cs.SX.sym("a", sp.nnz())
-            rows, given = cs.mtimes(cs.SX(sp, a), x), a
-        else:
-            rows = given = cs.SX.sym("g", self.n_lam_g)
-        violation = cs.mmax(cs.vertcat(cs.SX(0), lbx - x, x - ubx, lbg - rows, rows - ubg))
-        return cs.Function("optas_fast_check", [x, given, lbx, ubx, lbg, ubg], [violation])
+            b = cs.SX.sym("b", self.n_lam_g)
+            rows = cs.mtimes(cs.SX(sp, a), x) + b
+            violation = violation_measure(cs.vertcat(x, rows), cs.vertcat(lbx, lbg + b), cs.vertcat(ubx, ubg + b))
+            return cs.Function("optas_fast_check", [x, a, lbx, ubx, lbg, ubg, b], [violation])
+        rows = cs.SX.sym("g", self.n_lam_g)
+        violation = violation_measure(cs.vertcat(x, rows), cs.vertcat(lbx, lbg), cs.vertcat(ubx, ubg))
+        return cs.Function("optas_fast_check", [x, rows, lbx, ubx, lbg, ubg], [violation])
 
     def _graph(self, opt: Optimization, data: cs.Function, check: cs.Function) -> cs.Function:
         """``[x0; p; lam_x0; lam_g0] → [x; lam_x; lam_g; violation]``: data, plugin and check in one graph."""
         z = cs.MX.sym("z", sum(self._sizes))
         x0, p, lam_x0, lam_g0 = cs.vertsplit(z, np.cumsum([0] + self._sizes).tolist())
-        H, h, A, lba, uba, lbx, ubx = data(p)
+        H, h, A, lba, uba, lbx, ubx, b = data(p)
         r = self.plugin(h=H, g=h, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx, x0=x0, lam_x0=lam_x0, lam_a0=lam_g0)
-        violation = check(r["x"], A.nz[:], lbx, ubx, lba, uba)
+        violation = check(r["x"], A.nz[:], lbx, ubx, lba, uba, b)
         return cs.Function("optas_fast_solve", [z], [cs.vertcat(r["x"], r["lam_x"], r["lam_a"], violation)])
 
     def _chain(self, data: cs.Function, check: cs.Function) -> None:
@@ -117,13 +133,14 @@ class FastCall:
         self._data = BufferedFunction(data)
         self._p = self._data.inputs[0]
         names = _DATA_NAMES[self.kind]
-        plugin_in = {self.plugin.index_in(n): a for n, a in zip(names, self._data.outputs)}
+        plugin_in = {self.plugin.index_in(n): a for n, a in zip(names, self._data.outputs) if n != "b"}
         seeds = ("x0", "lam_x0", "lam_a0" if self.kind == "qp" else "lam_g0")
         self._x0, self._lam_x0, self._lam_g0 = (np.zeros(self.plugin.nnz_in(s)) for s in seeds)
         plugin_in.update({self.plugin.index_in(s): a for s, a in zip(seeds, (self._x0, self._lam_x0, self._lam_g0))})
         if self.kind == "nlp":
             plugin_in[self.plugin.index_in("p")] = self._p
-        self._solver = BufferedFunction(self.plugin, inputs=plugin_in)
+        with native_stdout_silenced():  # a buffer is a new plugin memory: qpOASES prints its banner
+            self._solver = BufferedFunction(self.plugin, inputs=plugin_in)
         out = self._solver.outputs
         x = out[self.plugin.index_out("x")]
         self._x, self._lam_x = x, out[self.plugin.index_out("lam_x")]
@@ -131,31 +148,51 @@ class FastCall:
         given = (self._data.outputs[names.index("a")] if self.kind == "qp"
                  else out[self.plugin.index_out("g")])
         bounds: List[np.ndarray] = [self._data.outputs[names.index(n)] for n in
-                                    (("lbx", "ubx", "lba", "uba") if self.kind == "qp" else ("lbx", "ubx", "lbg", "ubg"))]
+                                    (("lbx", "ubx", "lba", "uba", "b") if self.kind == "qp" else ("lbx", "ubx", "lbg", "ubg"))]
         self._check = BufferedFunction(check, inputs=dict(enumerate([x, given, *bounds])))
 
     # ------------------------------------------------------------------- solving
 
-    def __call__(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray,
-                 lam_g0: np.ndarray) -> Tuple[Optional[np.ndarray], np.ndarray, np.ndarray, bool, float]:
-        """``(x, lam_x, lam_g, success, violation)``; ``x`` is ``None`` when the plugin raised."""
+    def __call__(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
+        """``(x, lam_x, lam_g, report)`` of one solve from seeds ``x0``, ``lam_x0``, ``lam_g0`` at parameters ``p``."""
         if self._single is not None:
             return self._call_single(x0, p, lam_x0, lam_g0)
+        return self._call_chain(x0, p, lam_x0, lam_g0)
+
+    def _call_chain(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
         self._p[:] = p
         self._x0[:] = x0
         self._lam_x0[:] = lam_x0
         self._lam_g0[:] = lam_g0
         try:
-            self._data._trigger()
-            self._solver._trigger()
-        except RuntimeError:
-            return None, lam_x0, lam_g0, False, np.inf
-        self._check._trigger()
-        v = float(self._check.outputs[0][0])
-        return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), v <= self.feasibility_tol, v
+            code = self._data.run()
+            what = f"return code {code}"
+        except RuntimeError as e:
+            code, what = -1, _message(e)
+        if code != 0:
+            return self._error(x0, lam_x0, lam_g0, f"problem data at these parameters: {what}")
+        solver = self._solver
+        try:
+            code = solver.run()
+        except RuntimeError as e:
+            if "process failed" not in str(e):  # raised before solving: its statistics are of an earlier call
+                return self._error(x0, lam_x0, lam_g0, _message(e))
+            report = BackendReport(False, None, dict(solver.stats()), LAST_ITERATE, max_violation=self._violation())
+            return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), report
+        if code != 0:
+            return self._error(x0, lam_x0, lam_g0, f"the plugin returned code {code}")
+        # The plugin's statistics cost more than this whole solve to read: read them when asked.
+        report = BackendReport(True, None, solver.stats, SOLUTION, max_violation=self._violation())
+        return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), report
 
-    def _call_single(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray,
-                     lam_g0: np.ndarray) -> Tuple[Optional[np.ndarray], np.ndarray, np.ndarray, bool, float]:
+    def _violation(self) -> float:
+        return float(self._check.outputs[0][0]) if self._check.run() == 0 else float("inf")
+
+    @staticmethod
+    def _error(x0: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray, what: str) -> FastResult:
+        return x0.copy(), lam_x0, lam_g0, BackendReport(False, None, {}, SEED, failure=f"backend error: {what}")
+
+    def _call_single(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
         nx, np_, _, ng = self._sizes
         z = self._single.inputs[0]
         z[:nx] = x0
@@ -163,13 +200,21 @@ class FastCall:
         z[nx + np_: 2 * nx + np_] = lam_x0
         z[2 * nx + np_:] = lam_g0
         try:
-            self._single._trigger()
+            code = self._single.run()
         except RuntimeError:
-            return None, lam_x0, lam_g0, False, np.inf
+            code = -1
+        if code != 0:
+            # A failed generated loop leaves its outputs as they were: ask the interpreted plugin why.
+            return self._call_chain(x0, p, lam_x0, lam_g0)
         out = self._single.outputs[0]
-        v = float(out[-1])
-        return (out[:nx].copy(), out[nx: 2 * nx].copy(), out[2 * nx: 2 * nx + ng].copy(),
-                v <= self.feasibility_tol, v)
+        report = BackendReport(True, "solved (compiled solver loop)", {}, SOLUTION, max_violation=float(out[-1]))
+        return out[:nx].copy(), out[nx: 2 * nx].copy(), out[2 * nx: 2 * nx + ng].copy(), report
+
+
+def _message(e: Exception) -> str:
+    """The informative last line of a CasADi error (the others are source locations)."""
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(e).__name__
 
 
 def _compile_quietly(f: cs.Function) -> cs.Function:

@@ -19,6 +19,7 @@ from ..exceptions import SolverNotAvailableError
 from ..optimization import Optimization
 from ._numeric import BufferedFunction
 from .base import Solver, qp_unsupported_reason
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
 #: OSQP 0.6 setting names (used by scripts written for the published package) → OSQP 1.x names
 _RENAMED_SETTINGS = {"polish": "polishing", "warm_start": "warm_starting"}
@@ -88,26 +89,24 @@ class OSQPSolver(Solver):
         self.num_backend_builds = getattr(self, "num_backend_builds", 0) + 1
         self._y: Optional[np.ndarray] = None
         self._result = None
-        self._stats: dict = {}
-        self._is_setup = True
+        self._finish_setup()
         return self
 
     def _clip(self, v: np.ndarray) -> np.ndarray:
         return np.clip(v, -self._infinity, self._infinity)
 
-    def _fail(self, status: str) -> np.ndarray:
-        self._stats = {"status": status, "return_status": status, "success": False, "iter": 0}
-        self._y = None
+    def _fail(self, failure: str) -> np.ndarray:
+        self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
         return self._x0.copy()
+
+    def _forget_warm_start(self) -> None:
+        """Duals of a failed solve are no warm start."""
+        self._y = None
 
     def _solve(self) -> np.ndarray:
         Px, q, Ax, l, u = self._data(self._p)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(Px)) and np.all(np.isfinite(Ax))):
-            return self._fail("problem data not finite (NaN or inf in P, q or A at these parameters)")
-        bad = np.flatnonzero(l > u)
-        if bad.size:
-            # OSQP would reject the update and silently keep the previous data: report it instead.
-            return self._fail(f"primal infeasible (lower bound above upper bound in constraint row {int(bad[0])})")
+            return self._fail("numerical error: problem data not finite (NaN or inf in P, q or A at these parameters)")
         update = {"q": q.copy(), "l": self._clip(l), "u": self._clip(u)}
         if self._matrices_depend_on_p:
             if not np.array_equal(Px, self._Px):
@@ -123,13 +122,16 @@ class OSQPSolver(Solver):
         r = self._osqp.solve(raise_error=False)
         info = r.info
         self._result = r
-        self._stats = {k: getattr(info, k) for k in ("status", "status_val", "status_polish", "iter", "obj_val",
-                                                    "prim_res", "dual_res", "run_time", "solve_time")}
-        self._stats["return_status"] = info.status
-        self._stats["success"] = info.status_val == self._solved_val
-        if not self._stats["success"] or r.x is None or not np.all(np.isfinite(r.x)):
-            self._stats["success"] = False
-            self._y = None
-            return self._x0.copy() if r.x is None or not np.all(np.isfinite(r.x)) else np.array(r.x)
-        self._y = np.array(r.y)
+        stats = {k: getattr(info, k) for k in ("status", "status_val", "status_polish", "iter", "obj_val",
+                                               "prim_res", "dual_res", "run_time", "solve_time")}
+        stats["return_status"] = info.status
+        converged = info.status_val == self._solved_val
+        # On infeasibility OSQP's x is a certificate (or NaN's bit pattern), not an iterate.
+        if r.x is None or not np.all(np.isfinite(r.x)) or "infeasible" in str(info.status).lower():
+            self._report = BackendReport(False, info.status, stats, SEED, self.iterations_key)
+            return self._x0.copy()
+        if converged:
+            self._y = np.array(r.y)
+        self._report = BackendReport(converged, info.status, stats, SOLUTION if converged else LAST_ITERATE,
+                                     self.iterations_key)
         return np.array(r.x)

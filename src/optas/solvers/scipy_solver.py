@@ -25,6 +25,7 @@ from ..exceptions import ProblemTypeError
 from ..optimization import Optimization
 from ._numeric import BufferedFunction
 from .base import Solver
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
 #: methods that take general constraints
 CONSTRAINT_METHODS = ("SLSQP", "trust-constr", "COBYLA", "COBYQA")
@@ -134,8 +135,7 @@ class ScipyMinimizeSolver(Solver):
                                                        [cs.hessian(cs.dot(v, gn), x)[0]]))
         self._result = None
         self._reuse: Dict[str, tuple] = {}
-        self._stats: dict = {}
-        self._is_setup = True
+        self._finish_setup()
         return self
 
     # --------------------------------------------------------------- callbacks
@@ -231,15 +231,11 @@ class ScipyMinimizeSolver(Solver):
         if self._hess_f is not None:
             kwargs["hess"] = self._hess
         if opt.bounded.any():
-            if np.any(lbx > ubx):
-                return self._fail(f"infeasible bounds: lower above upper for x[{int(np.flatnonzero(lbx > ubx)[0])}]")
             kwargs["bounds"] = self._reused("bounds", (lbx, ubx), lambda: Bounds(lbx, ubx))
         if opt.ng:
             self._gj.set_parameters(self._p)
             if self._hess_g is not None:
                 self._hess_g.p[: opt.np] = self._p
-            if np.any(lbg > ubg):
-                return self._fail("infeasible constraints: a lower bound is above its upper bound")
             if self.method == "trust-constr":
                 # not reused: its linear rows carry the offset g(0, p), which moves with p
                 kwargs["constraints"] = self._trust_constr_constraints(lbg, ubg)
@@ -254,16 +250,15 @@ class ScipyMinimizeSolver(Solver):
         try:
             res = minimize(fun, x0, **kwargs)
         except (ValueError, np.linalg.LinAlgError, ArithmeticError) as e:
-            return self._fail(f"scipy error: {e}")
+            return self._fail(f"backend error: scipy: {e}")
         self._result = res
-        self._stats = {k: res.get(k) for k in ("success", "status", "message", "nit", "nfev", "njev", "fun")
-                       if k in res}
-        self._stats["return_status"] = str(res.get("message", ""))
-        self._stats["success"] = bool(res.get("success", False))
-        if self._stats["success"] and opt.ng and not self._constraints_hold(res.x, lbg, ubg, lbx, ubx):
-            # Some methods (COBYLA, COBYQA, Nelder-Mead on bounds) report success at an infeasible point.
-            self._stats["success"] = False
-            self._stats["return_status"] += " (but the constraints are violated at the returned point)"
+        stats = {k: res.get(k) for k in ("success", "status", "message", "nit", "nfev", "njev", "fun") if k in res}
+        stats["return_status"] = str(res.get("message", ""))
+        converged = bool(res.get("success", False))
+        # Some methods (COBYLA, COBYQA, Nelder-Mead on bounds) report success at an infeasible
+        # point: the solver base measures every answer, so such a success is reported as failed.
+        self._report = BackendReport(converged, stats["return_status"], stats,
+                                     SOLUTION if converged else LAST_ITERATE, self.iterations_key)
         return np.asarray(res.x, dtype=float)
 
     def _reused(self, what: str, arrays: Tuple[np.ndarray, ...], make: Callable):
@@ -279,13 +274,6 @@ class ScipyMinimizeSolver(Solver):
             self._reuse[what] = cached
         return cached[1]
 
-    def _constraints_hold(self, x: np.ndarray, lbg, ubg, lbx, ubx, tol: float = 1e-5) -> bool:
-        g = self._g(x)
-        slack = tol * (1.0 + np.abs(g))
-        # comparisons with ±inf bounds are simply True; NaN in g fails both
-        return bool((g >= lbg - slack).all() and (g <= ubg + slack).all()
-                    and (x >= lbx - tol).all() and (x <= ubx + tol).all())
-
-    def _fail(self, status: str) -> np.ndarray:
-        self._stats = {"success": False, "message": status, "return_status": status, "nit": 0}
+    def _fail(self, failure: str) -> np.ndarray:
+        self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
         return self._x0.copy()

@@ -1,0 +1,139 @@
+"""Default options of CasADi plugins: quiet, tight enough that solved means feasible, runnable here.
+
+Each table maps a plugin name to options; :func:`plugin_options` merges them
+*under* the user's options (the user's value wins, nested dicts such as
+``{"osqp": {...}}`` merged key by key), so a plugin prints nothing in a
+control loop unless asked, and a solution it calls solved holds its
+constraints to about 1e-6 or better. Every entry was checked on this CasADi
+build (printing measured at the file-descriptor level, violations on small
+QPs and NLPs).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import sys
+from typing import Dict, Iterator
+
+#: options that silence a plugin's per-solve output
+QUIET: Dict[str, dict] = {
+    "ipopt": {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False},
+    "sqpmethod": {"print_header": False, "print_iteration": False, "print_status": False, "print_time": False},
+    "feasiblesqpmethod": {"print_header": False, "print_iteration": False, "print_status": False,
+                          "print_time": False},
+    "qrsqp": {"print_header": False, "print_iteration": False, "print_time": False},
+    "blocksqp": {"print_header": False, "print_iteration": False, "print_maxit_reached": False,
+                 "print_time": False},
+    "fatrop": {"fatrop.print_level": 0, "print_time": False},
+    "uno": {"uno.logger": "SILENT", "print_time": False},
+    "bonmin": {"bonmin.sb": "yes", "bonmin.bb_log_level": 0, "bonmin.nlp_log_level": 0, "print_time": False},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "qpoases": {"printLevel": "none"},
+    "osqp": {"osqp": {"verbose": False}},
+    "highs": {"highs": {"output_flag": False}},
+}
+
+#: options that make a plugin's "solved" hold the constraints to ~1e-6 (its defaults do not)
+TIGHT: Dict[str, dict] = {
+    # OSQP's default eps (1e-3) leaves equalities off by ~1e-4 on a 3-variable QP; at 1e-8 they
+    # hold to ~1e-8. Polishing stays off: OSQP 1.x prints "Polishing not needed" to stdout,
+    # whatever `verbose` says, whenever no constraint is active.
+    "osqp": {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8}},
+    # proxqp's default eps_abs (1e-3 relative to the data) leaves bounds off by ~4e-6
+    "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+    # alpaqa's default ALM tolerances leave inequalities off by ~2e-6
+    "alpaqa": {"alpaqa": {"alm.tolerance": 1e-9, "alm.dual_tolerance": 1e-9}},
+}
+
+#: options a plugin needs to run on this CasADi build (see the project's environment notes)
+RUNNABLE: Dict[str, dict] = {
+    "blocksqp": {"linsol": "ldl"},  # its default linear solver (MA27) is not shipped
+    "fatrop": {"structure_detection": "none"},  # 'auto' needs an optimal-control layout
+}
+
+#: NLP plugins that solve a QP per iteration through a CasADi conic plugin, and their default one
+INNER_QP_DEFAULT: Dict[str, str] = {"sqpmethod": "qpoases", "feasiblesqpmethod": "qpoases", "qrsqp": "qrqp",
+                                    "scpgen": "qpoases"}
+
+
+#: plugins whose ``return_status`` is a number, and what the numbers mean
+STATUS_NAMES: Dict[str, Dict[int, str]] = {
+    "daqp": {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cycling detected",
+             -3: "unbounded", -4: "iteration limit reached", -5: "nonconvex problem",
+             -6: "initial working set overdetermined"},
+}
+
+
+#: plugins whose ``x`` is no iterate when they report infeasibility (OSQP returns a certificate, or
+#: NaN's bit pattern read as a number): the seed is returned instead
+NO_ITERATE_WHEN_INFEASIBLE = ("osqp",)
+
+
+def named_status(plugin: str, stats: dict) -> dict:
+    """``stats`` with a numeric ``return_status`` replaced by its meaning (``daqp``: -1 → "primal infeasible")."""
+    names = STATUS_NAMES.get(plugin)
+    code = stats.get("return_status")
+    if names is not None and isinstance(code, (int, float)) and int(code) in names:
+        stats = dict(stats, return_status=f"{names[int(code)]} ({int(code)})")
+    return stats
+
+
+def merge_under(defaults: dict, user: dict) -> dict:
+    """``user`` over ``defaults``: the user's values win; dict values are merged one level down."""
+    out = dict(defaults)
+    for key, value in user.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = {**out[key], **value}
+        else:
+            out[key] = value
+    return out
+
+
+def plugin_options(name: str, user: dict) -> dict:
+    """The options ``name`` is created with: runnable, tight and quiet defaults under ``user``'s.
+
+    A plugin that solves QPs inside (sqpmethod, ...) gets its inner plugin's quiet defaults in
+    ``qpsol_options`` and ``error_on_fail: False`` there, so that a failed inner QP is the outer
+    solver's to handle (reported in its status) rather than an exception that makes CasADi
+    print every input of the QP.
+    """
+    defaults = merge_under(merge_under(RUNNABLE.get(name, {}), TIGHT.get(name, {})), QUIET.get(name, {}))
+    options = merge_under(defaults, user)
+    if name in INNER_QP_DEFAULT:
+        inner = options.get("qpsol", INNER_QP_DEFAULT[name])
+        inner_defaults = merge_under(merge_under(QUIET.get(inner, {}), TIGHT.get(inner, {})), {"error_on_fail": False})
+        options["qpsol_options"] = merge_under(inner_defaults, dict(options.get("qpsol_options", {})))
+    return options
+
+
+@contextlib.contextmanager
+def native_stdout_silenced() -> Iterator[None]:
+    """Send standard output to /dev/null for the block, both C's and Python's.
+
+    For creating plugins only: some print a licence banner whenever their memory is
+    initialised (qpOASES, inside sqpmethod and blocksqp too), whatever their options say.
+    CasADi's Python module sends its plugins' printing to ``sys.stdout``, C libraries write to
+    file descriptor 1; both are covered. ``sys.stdout`` is flushed first so nothing of the
+    caller's is lost.
+    """
+    try:
+        fd = sys.__stdout__.fileno() if sys.__stdout__ is not None else 1
+    except (AttributeError, OSError, ValueError):  # no real stdout (embedded interpreters)
+        yield
+        return
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    libc.fflush(None)
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+            os.dup2(devnull.fileno(), fd)
+            try:
+                yield
+            finally:
+                libc.fflush(None)  # what the block left in C's buffers goes to /dev/null too
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
