@@ -81,6 +81,13 @@ def wait_until(pred, timeout=10.0, period=0.05):
     return pred()
 
 
+def wait_for(pred, what, timeout=10.0, period=0.05, details=None):
+    """``pred()``'s first true value; fails saying what was awaited, for how long, and ``details()`` if given."""
+    value = wait_until(pred, timeout, period)
+    assert value, f"waited {timeout:g} s for {what}, in vain" + (f"; {details()}" if details else "")
+    return value
+
+
 def status(node):
     return json.loads(rospy.wait_for_message(f"/{node}/status", String, timeout=5.0).data)
 
@@ -171,7 +178,7 @@ def test_controller_tracks_figure_eight_in_pybullet(graph, capsys):
     ok, text = client.load(FIG8, hz=HZ)
     assert ok, text
     t0 = time.monotonic()
-    wait_until(lambda: refs.count_since(0) > 0, 10.0)
+    wait_for(lambda: refs.count_since(0) > 0, "a first message on /figure_eight/reference after loading", 10.0)
     t_start = time.monotonic()
     time.sleep(6.5)  # a little more than one period (6 s) of the figure of eight
     t_end = time.monotonic()
@@ -214,7 +221,7 @@ def test_load_unload_reload(graph):
     cmds = Collector("/joint_commands", JointState)
     ok, text = client.load(FIG8)
     assert ok and "50 Hz" in text, text
-    assert wait_until(lambda: cmds.count_since(0) > 10, 10.0)
+    wait_for(lambda: cmds.count_since(0) > 10, "10 commands on /joint_commands after loading", 10.0)
     ok, text = client.unload()
     assert ok and "unloaded" in text
     time.sleep(0.2)
@@ -231,7 +238,7 @@ def test_load_unload_reload(graph):
     t = time.monotonic()
     ok, text = client.load(FIG8)
     assert ok, text
-    assert wait_until(lambda: cmds.count_since(t) > 10, 10.0), "no commands after reload"
+    wait_for(lambda: cmds.count_since(t) > 10, "10 commands on /joint_commands after the reload", 10.0)
     ok, text = client.load(FIG8)  # loading over a loaded manager replaces it
     assert ok and "replaced" in text
     assert client.unload()[0]
@@ -247,10 +254,9 @@ def _fake_state(names, positions):
 def test_joint_states_by_name_missing_joint_and_nan(graph):
     pub = rospy.Publisher("/fake/joint_states", JointState, queue_size=10)
     cmds = Collector("/fake/joint_commands", JointState)
-    wait_until(lambda: pub.get_num_connections() > 0 or True, 1.0)
     ok, text = client.load(FIG8, host="/fault_host")
     assert ok, text
-    wait_until(lambda: pub.get_num_connections() > 0, 5.0)
+    wait_for(lambda: pub.get_num_connections() > 0, "fault_host's controller to subscribe to /fake/joint_states", 5.0)
 
     # 1. a joint never received: the controller waits and says which one, nothing is commanded
     partial = [(n, q) for n, q in zip(JOINTS, HOME) if n != "lbr_iiwa_joint_3"]
@@ -265,7 +271,8 @@ def test_joint_states_by_name_missing_joint_and_nan(graph):
     for _ in range(25):
         pub.publish(_fake_state(JOINTS[::-1], HOME[::-1]))
         time.sleep(0.02)
-    assert wait_until(lambda: cmds.count_since(0) > 5, 5.0)
+    wait_for(lambda: cmds.count_since(0) > 5, "5 commands on /fake/joint_commands once every joint was sent", 5.0,
+             details=lambda: status("fault_host"))
     first = cmds.msgs()[0]
     got = dict(zip(first.name, first.position))
     assert all(abs(got[n] - q) < 0.11 for n, q in zip(JOINTS, HOME)), got  # one cycle's step from the state
@@ -295,7 +302,7 @@ def test_joint_states_by_name_missing_joint_and_nan(graph):
 
 def test_simulator_commands_and_rejections(graph):
     cmd = rospy.Publisher("/joint_commands", JointState, queue_size=10)
-    wait_until(lambda: cmd.get_num_connections() > 0, 5.0)
+    wait_for(lambda: cmd.get_num_connections() > 0, "the simulator to subscribe to /joint_commands", 5.0)
     before = status("optas_sim")
 
     def joint(name):
@@ -305,7 +312,8 @@ def test_simulator_commands_and_rejections(graph):
 
     # position command for one joint only, by name
     cmd.publish(JointState(name=["lbr_iiwa_joint_1"], position=[0.4]))
-    assert wait_until(lambda: abs(joint("lbr_iiwa_joint_1") - 0.4) < 0.02, 5.0)
+    wait_for(lambda: abs(joint("lbr_iiwa_joint_1") - 0.4) < 0.02, "joint 1 to reach 0.4 rad", 5.0,
+             details=lambda: f"joint 1 at {joint('lbr_iiwa_joint_1'):.3f} rad")
     # velocity command: joint 7 turns at 0.5 rad/s while commands keep coming
     q7 = joint("lbr_iiwa_joint_7")
     t0 = time.monotonic()
@@ -332,7 +340,8 @@ def test_simulator_commands_and_rejections(graph):
     assert "non-finite position for joint(s) lbr_iiwa_joint_1" in log and "'no_such_joint'" in log
     # back home
     cmd.publish(JointState(name=JOINTS, position=list(HOME)))
-    assert wait_until(lambda: abs(joint("lbr_iiwa_joint_2") - HOME[1]) < 0.02, 5.0)
+    wait_for(lambda: abs(joint("lbr_iiwa_joint_2") - HOME[1]) < 0.02, "joint 2 back home", 5.0,
+             details=lambda: f"joint 2 at {joint('lbr_iiwa_joint_2'):.3f} rad, home {HOME[1]}")
     cmd.unregister()
 
 
@@ -447,7 +456,7 @@ def test_planner_plans_on_request_and_streams(graph, tmp_path):
     cmds = Collector("/fake/joint_commands", JointState)
     ok, text = client.load(f"{path}:JointPlanner", host="/fault_host")
     assert ok, text
-    assert wait_until(lambda: pub.get_num_connections() > 0, 5.0)
+    wait_for(lambda: pub.get_num_connections() > 0, "the planner to subscribe to /fake/joint_states", 5.0)
     for _ in range(10):
         pub.publish(_fake_state(JOINTS, HOME))
         time.sleep(0.02)
@@ -474,8 +483,9 @@ def test_nodes_wait_for_the_master_then_connect(tmp_path):
              "sim": start_node("optas.ros.simulator", ["--name", "late_sim", "joint_states:=/late/joint_states"],
                                env, open(logs["sim"], "w"))}
     try:
-        assert wait_until(lambda: all("waiting for the ROS master" in p.read_text() for p in logs.values()), 20.0), \
-            {n: p.read_text() for n, p in logs.items()}
+        wait_for(lambda: all("waiting for the ROS master" in p.read_text() for p in logs.values()),
+                 "both nodes to say they wait for the master", 20.0,
+                 details=lambda: {n: p.read_text() for n, p in logs.items()})
         assert all(p.poll() is None for p in procs.values())
         with Roscore(port=port, ros_home=str(tmp_path / "ros_home")) as core:
             master = rosgraph.Master("/optas_test_probe", master_uri=core.uri)
@@ -487,7 +497,8 @@ def test_nodes_wait_for_the_master_then_connect(tmp_path):
                     return False
                 return any(t == "/late/joint_states" for t, _ in master.getPublishedTopics(""))
 
-            assert wait_until(connected, 20.0), {n: p.read_text() for n, p in logs.items()}
+            wait_for(connected, "/late_host/load and /late/joint_states on the late master", 20.0,
+                     details=lambda: {n: p.read_text() for n, p in logs.items()})
             assert all("is up" in p.read_text() for p in logs.values())
             codes = {n: stop_process(p) for n, p in procs.items()}
             assert codes == {"host": 0, "sim": 0}, codes
