@@ -51,3 +51,7 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
         f"unknown {kind} {name!r}; closest valid names: {closest_names(name, candidates)}"
         f" ({len(candidates)} {kind}s in all)"
     )
+
+
+class InputLimitError(OptasError, ValueError):
+    """Input larger, longer or deeper than a bound its receiver sets (e.g. a YAML file of megabytes)."""
