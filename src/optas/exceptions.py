@@ -55,3 +55,7 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
 
 class InputLimitError(OptasError, ValueError):
     """Input larger, longer or deeper than a bound its receiver sets (e.g. a YAML file of megabytes)."""
+
+
+class NotAllowedError(OptasError, PermissionError):
+    """A request for something its receiver's operator did not allow (e.g. a controller the ROS host may not load)."""
