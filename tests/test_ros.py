@@ -4,6 +4,11 @@ The tracking error is measured here, with this test's own PyBullet client,
 from the joint states the simulator publishes — never from what the nodes
 say about themselves. Each module run uses its own roscore on a free
 loopback port and a temporary ROS_HOME.
+
+The host's allowlist and input bounds (issue 14) are checked on the same
+graph, with a host ``sec_host`` of its own: every module or file a refused
+request names writes a marker file when it runs, and the markers must stay
+absent (allowed code writes its marker, so the check can fail).
 """
 
 import json
@@ -127,28 +132,115 @@ class PyBulletFK:
         self.pb.disconnect(physicsClientId=self.cid)
 
 
+SEC_CONTROLLER = '''
+import pathlib
+pathlib.Path({marker!r}).write_text("ran")  # proof that this module's top-level code ran
+import optas
+from optas.templates import Manager, ROSController
+
+
+class Tiny(ROSController):
+    """No state topics: always ready. One QP variable."""
+
+    def setup_solver(self):
+        task = optas.TaskModel("y", 1, time_derivs=[0])
+        b = optas.OptimizationBuilder(T=1, tasks=[task])
+        b.add_cost_term("c", optas.sumsqr(b.get_model_state("y", 0) - 1.0))
+        return optas.CasADiSolver(b.build()).setup("qrqp", {{"print_iter": False, "print_header": False,
+                                                            "print_info": False}})
+
+    def is_ready(self):
+        return True
+
+    def reset(self):
+        pass
+
+    def get_target(self):
+        return self.solution["y/y"]
+
+
+class Other(Tiny):
+    pass
+
+
+class Plain(Manager):
+    def setup_solver(self):
+        return None
+
+    def is_ready(self):
+        return True
+
+    def reset(self):
+        pass
+
+    def get_target(self):
+        return [0.0]
+'''
+
+
+def _security_tree(tmp_path_factory):
+    """Files for sec_host: code it may load, code it must not, configurations good and bad; markers say what ran.
+
+    sec_host allows: the package ``sec_pkg`` (--allow), the class ``sec_ok:Tiny`` (the ~allowed parameter)
+    and the directory ``allowed`` (--allow-dir). Modules on its PYTHONPATH outside that list, files outside
+    ``allowed``, and links or ``..`` out of it must never run.
+    """
+    t = type("SecurityTree", (), {})()
+    t.allowed, t.outside, t.pkgs, t.markers = (tmp_path_factory.mktemp(n) for n in
+                                               ("sec-allowed", "sec-outside", "sec-pkgs", "sec-markers"))
+
+    def code(path, marker):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(SEC_CONTROLLER.format(marker=str(t.markers / marker)))
+
+    code(t.pkgs / "sec_evil.py", "sec_evil")
+    code(t.pkgs / "sec_pkgevil.py", "sec_pkgevil")  # shares a prefix with the allowed sec_pkg
+    (t.pkgs / "sec_pkg").mkdir()
+    (t.pkgs / "sec_pkg" / "__init__.py").write_text("")
+    code(t.pkgs / "sec_pkg" / "ctrl.py", "sec_pkg.ctrl")
+    code(t.pkgs / "sec_ok.py", "sec_ok")
+    code(t.allowed / "good.py", "good")
+    code(t.outside / "evil.py", "outside_evil")
+    (t.allowed / "link.py").symlink_to(t.outside / "evil.py")
+    (t.allowed / "linkdir").symlink_to(t.outside, target_is_directory=True)
+    (t.allowed / "ok.yaml").write_text("hz: 20\n")
+    (t.outside / "c.yaml").write_text("hz: 20\n")
+    (t.allowed / "c_link.yaml").symlink_to(t.outside / "c.yaml")
+    (t.allowed / "big.yaml").write_text("hz: 20\nk: [" + "1, " * 30000 + "1]\n")  # 90 kB
+    (t.allowed / "bomb.yaml").write_text("hz: 20\na: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+        f"{n}: &{n} [{', '.join([f'*{p}'] * 9)}]\n" for p, n in zip("abcdefg", "bcdefgh")))
+    (t.allowed / "tag.yaml").write_text(f"hz: 20\nx: !!python/object/apply:os.system [touch {t.markers}/yaml_tag]\n")
+    return t
+
+
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
     logs = tmp_path_factory.mktemp("ros-logs")
+    controllers = tmp_path_factory.mktemp("controllers")  # the only directory fault_host may load files from
+    sec = _security_tree(tmp_path_factory)
     core = Roscore(log=open(logs / "roscore.log", "w")).start()
     saved = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_HOSTNAME")}
     os.environ.pop("ROS_HOSTNAME", None)
     os.environ.update({k: core.env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME")})
     rospy.init_node("optas_test", anonymous=True, disable_signals=True)
     logging.getLogger("rospy").setLevel(logging.WARNING)  # keep connection chatter out of failure reports
+    rospy.set_param("/sec_host/allowed", ["sec_ok:Tiny"])  # read once, when sec_host starts
     fake = ["joint_states:=/fake/joint_states", "joint_commands:=/fake/joint_commands", "target:=/fake/target",
             "figure_eight/reference:=/fake/reference"]
     procs = {
         "sim": start_node("optas.ros.simulator", ["--initial-positions", *map(str, HOME)], core.env,
                           open(logs / "sim.log", "w")),
         "host": start_node("optas.ros.host", ["--hz", str(HZ)], core.env, open(logs / "host.log", "w")),
-        "fault": start_node("optas.ros.host", ["--name", "fault_host", "--hz", str(HZ), *fake], core.env,
-                            open(logs / "fault.log", "w")),
+        "fault": start_node("optas.ros.host", ["--name", "fault_host", "--hz", str(HZ), "--allow-dir", str(controllers),
+                                               *fake], core.env, open(logs / "fault.log", "w")),
+        "sec": start_node("optas.ros.host", ["--name", "sec_host", "--allow", "sec_pkg", "--allow-dir", str(sec.allowed),
+                                             "target:=/sec/target"], dict(core.env, PYTHONPATH=str(sec.pkgs)),
+                          open(logs / "sec.log", "w")),
     }
-    for srv in ("/optas_host/load", "/fault_host/load"):
+    for srv in ("/optas_host/load", "/fault_host/load", "/sec_host/load"):
         rospy.wait_for_service(srv, timeout=30.0)
     rospy.wait_for_message("/joint_states", JointState, timeout=30.0)
-    g = type("Graph", (), {"core": core, "procs": procs, "logs": logs})()
+    g = type("Graph", (), {"core": core, "procs": procs, "logs": logs, "controllers": controllers, "sec": sec})()
     yield g
     codes = {name: stop_process(p) for name, p in procs.items()}
     core.stop()
@@ -157,7 +249,7 @@ def graph(tmp_path_factory):
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
-    assert codes == {"sim": 0, "host": 0, "fault": 0}, f"nodes did not stop cleanly on SIGINT: {codes}"
+    assert codes == {"sim": 0, "host": 0, "fault": 0, "sec": 0}, f"nodes did not stop cleanly on SIGINT: {codes}"
 
 
 def test_venv_sees_rospy_without_shadowing_our_packages():
@@ -231,9 +323,11 @@ def test_load_unload_reload(graph):
     assert client.unload() == (False, "no manager loaded")
 
     ok, text = client.load("no_such_module_xyz:Thing")
-    assert not ok and "no_such_module_xyz" in text
-    ok, text = client.load("optas.templates:Manager")
-    assert not ok and "ROSController" in text
+    assert not ok and "no_such_module_xyz" in text and "not allowed" in text, text
+    ok, text = client.load("optas.ros.figure_eight:NoSuchClass")
+    assert not ok and "has no attribute 'NoSuchClass'" in text, text
+    ok, text = client.load("optas.ros.figure_eight:figure_eight")
+    assert not ok and "ROSController" in text, text
 
     t = time.monotonic()
     ok, text = client.load(FIG8)
@@ -244,7 +338,7 @@ def test_load_unload_reload(graph):
     assert client.unload()[0]
     cmds.close()
     st = status("optas_host")
-    assert st["manager"] == "" and st["failures"] == 0
+    assert st["manager"] == "" and st["failures"] == 0 and st["refused"] >= 1, st
 
 
 def _fake_state(names, positions):
@@ -294,6 +388,16 @@ def test_joint_states_by_name_missing_joint_and_nan(graph):
     assert st["rejected_msgs"]["joint_states"] >= 5, st
     assert st["failures"] == 0 and graph.procs["fault"].poll() is None
     assert all(all(math.isfinite(v) for v in m.position) for m in cmds.msgs())
+
+    # 5. an absurd size (10^6 positions): rejected before the manager sees it, counted with the NaN ones
+    nan_rejected = st["rejected_msgs"]["joint_states"]
+    pub.publish(JointState(name=JOINTS, position=[0.0] * 10**6))
+    st = wait_status("fault_host", lambda s: s["oversize_msgs"].get("joint_states", 0) >= 1)
+    assert st["oversize_msgs"] == {"joint_states": 1}, st
+    assert "position: 1000000 entries (at most 100000)" in st["last_oversize"], st
+    assert st["rejected_msgs"]["joint_states"] == nan_rejected + 1, st
+    assert st["failures"] == 0 and graph.procs["fault"].poll() is None
+    assert all(len(m.position) == 7 for m in cmds.msgs())
     assert client.unload("/fault_host")[0]
     cmds.close()
     pub.unregister()
@@ -329,15 +433,16 @@ def test_simulator_commands_and_rejections(graph):
         cmd.publish(JointState(name=JOINTS, effort=[0.0] * 7))
         time.sleep(0.05)
     assert abs(joint("lbr_iiwa_joint_2") - q2) > 0.05
-    # rejected: NaN, unknown joint, length mismatch
+    # rejected: NaN, unknown joint, length mismatch, an absurd size (10^6 positions)
     cmd.publish(JointState(name=JOINTS, position=[float("nan")] + list(HOME[1:])))
     cmd.publish(JointState(name=["no_such_joint"], position=[0.0]))
     cmd.publish(JointState(name=JOINTS, position=[0.0, 0.0]))
-    st = wait_status("optas_sim", lambda s: s["commands_rejected"] >= before["commands_rejected"] + 3)
-    assert st["commands_rejected"] >= before["commands_rejected"] + 3, st
-    assert "names but 2 position" in st["last_rejection"] or "no_such_joint" in st["last_rejection"]
+    cmd.publish(JointState(name=JOINTS, position=[0.0] * 10**6))
+    st = wait_status("optas_sim", lambda s: s["commands_rejected"] >= before["commands_rejected"] + 4)
+    assert st["commands_rejected"] >= before["commands_rejected"] + 4, st
     log = (graph.logs / "sim.log").read_text()
     assert "non-finite position for joint(s) lbr_iiwa_joint_1" in log and "'no_such_joint'" in log
+    assert "names but 2 position" in log and "1000000 position entries, more than the robot's 7 joints" in log
     # back home
     cmd.publish(JointState(name=JOINTS, position=list(HOME)))
     wait_for(lambda: abs(joint("lbr_iiwa_joint_2") - HOME[1]) < 0.02, "joint 2 back home", 5.0,
@@ -387,8 +492,8 @@ class InfeasibleController(Tiny):
 '''
 
 
-def test_failing_controllers_are_reported_and_unloadable(graph, tmp_path):
-    path = tmp_path / "faulty.py"
+def test_failing_controllers_are_reported_and_unloadable(graph):
+    path = graph.controllers / "faulty.py"
     path.write_text(FAULTY)
     targets = Collector("/fake/target", Float64MultiArray)
 
@@ -449,8 +554,8 @@ class JointPlanner(ROSPlanner):
 '''
 
 
-def test_planner_plans_on_request_and_streams(graph, tmp_path):
-    path = tmp_path / "planner.py"
+def test_planner_plans_on_request_and_streams(graph):
+    path = graph.controllers / "planner.py"
     path.write_text(PLANNER)
     pub = rospy.Publisher("/fake/joint_states", JointState, queue_size=10)
     cmds = Collector("/fake/joint_commands", JointState)
@@ -473,6 +578,125 @@ def test_planner_plans_on_request_and_streams(graph, tmp_path):
     assert client.plan("/fault_host")[0] is False
     cmds.close()
     pub.unregister()
+
+
+def _markers(sec):
+    return sorted(p.name for p in sec.markers.iterdir())
+
+
+def _keeps_running(node, spec):
+    """The host still runs ``spec`` and its cycles still advance."""
+    st = status(node)
+    assert st["manager"] == spec, st
+    later = wait_status(node, lambda s: s["cycles"] > st["cycles"], timeout=5.0)
+    assert later["manager"] == spec and later["cycles"] > st["cycles"], (st, later)
+
+
+def test_host_loads_only_what_its_operator_allowed(graph):
+    sec = graph.sec
+    a, o = sec.allowed, sec.outside
+    st0 = status("sec_host")
+    assert "sec_pkg" in st0["allowed"] and "sec_ok:Tiny" in st0["allowed"] and str(a) in st0["allowed"], st0
+    # allowed: a file in the allowed directory, a module under --allow sec_pkg, a class from ~allowed
+    for spec, marker in ((f"{a}/good.py:Tiny", "good"), ("sec_pkg.ctrl:Tiny", "sec_pkg.ctrl"),
+                         ("sec_ok:Tiny", "sec_ok")):
+        ok, text = client.load(spec, host="/sec_host")
+        assert ok and "loaded controller" in text, text
+        assert marker in _markers(sec), (spec, _markers(sec))  # the markers do appear when code runs
+    assert _markers(sec) == ["good", "sec_ok", "sec_pkg.ctrl"]
+
+    refusals = [
+        "sec_evil:Tiny",  # on the host's sys.path, not in the list: importing it would run it
+        "sec_evil",
+        "sec_pkgevil:Tiny",  # the prefix sec_pkg must not admit sec_pkgevil
+        "sec_ok:Other",  # only sec_ok:Tiny is allowed
+        "os:system",
+        "optas.templates:ROSController",
+        f"{o}/evil.py:Tiny",  # outside the allowed directory
+        f"{a}/../{o.name}/evil.py:Tiny",  # a '..' escape
+        f"{a}/link.py:Tiny",  # a symlink out of it
+        f"{a}/linkdir/evil.py:Tiny",  # a symlinked directory out of it
+        "/etc/passwd:X",
+    ]
+    for spec in refusals:
+        ok, text = client.load(spec, host="/sec_host")
+        assert not ok and text.startswith(f"refused {spec!r}: ") and "is not allowed" in text, text
+        assert "--allow MODULE[:Class]" in text and "--allow-dir DIR" in text and str(a) in text, text
+    assert _markers(sec) == ["good", "sec_ok", "sec_pkg.ctrl"], "refused code ran"
+    st = wait_status("sec_host", lambda s: s["refused"] == st0["refused"] + len(refusals))
+    assert st["refused"] == st0["refused"] + len(refusals) and "/etc/passwd" in st["last_refused"], st
+    _keeps_running("sec_host", "sec_ok:Tiny")  # a refused request does not touch the running controller
+
+    # allowed code that names no controller: an error (not a refusal), and the controller still runs
+    (a / "plain.py").write_text(SEC_CONTROLLER.format(marker=str(sec.markers / "plain")))
+    ok, text = client.load(f"{a}/plain.py:Plain", host="/sec_host")
+    assert not ok and "could not load" in text and "ROSController" in text, text
+    _keeps_running("sec_host", "sec_ok:Tiny")
+    assert status("sec_host")["refused"] == st["refused"]
+    log = (graph.logs / "sec.log").read_text()
+    assert "refused 'sec_evil:Tiny'" in log and "requested by /optas_test" in log
+    assert client.unload("/sec_host")[0]
+
+
+def test_host_reads_configs_only_from_allowed_places_within_bounds(graph):
+    sec = graph.sec
+    a, o = sec.allowed, sec.outside
+    spec = f"{a}/good.py:Tiny"
+    ok, text = client.load(spec, config=str(a / "ok.yaml"), host="/sec_host")
+    assert ok and "20 Hz" in text, text
+    st0 = status("sec_host")
+    bad = [(o / "c.yaml", "not in an allowed directory"),
+           (f"{a}/../{o.name}/c.yaml", "not in an allowed directory"),
+           (a / "c_link.yaml", "not in an allowed directory"),
+           ("/etc/hostname", "not in an allowed directory"),
+           (a / "big.yaml", "bytes, more than the 65536 bytes a configuration may have"),
+           (a / "bomb.yaml", "more than 100000 values once its aliases are expanded"),
+           (a / "tag.yaml", "no tag may construct an object"),
+           (a / "missing.yaml", "not found")]
+    for config, why in bad:
+        ok, text = client.load(f"{a}/good.py:Tiny", config=str(config), hz=30, host="/sec_host")
+        assert not ok and text.startswith(f"refused {spec!r}: ") and why in text, (config, text)
+    for hz in (1e9, float("nan"), float("inf"), -5.0):
+        ok, text = client.load(spec, hz=hz, host="/sec_host")
+        assert not ok and "hz" in text and "outside (0, 1000] Hz" in text, (hz, text)
+    assert "yaml_tag" not in _markers(sec), "a YAML tag ran a command"
+    st = wait_status("sec_host", lambda s: s["refused"] == st0["refused"] + len(bad) + 4)
+    assert st["refused"] == st0["refused"] + len(bad) + 4 and st["hz"] == 20.0, st
+    _keeps_running("sec_host", spec)
+    assert client.unload("/sec_host")[0]
+
+
+def test_host_start_up_flags(graph, tmp_path):
+    """--manager/--config are the operator's (allowed), --no-examples drops the examples, and a directory
+    everyone may write to stops the host at start-up."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    boot, config = tmp_path / "boot.py", tmp_path / "boot.yaml"
+    boot.write_text(SEC_CONTROLLER.format(marker=str(tmp_path / "boot_ran")))
+    config.write_text("hz: 20\n")
+    logs = {n: tmp_path / f"{n}.log" for n in ("bad", "boot")}
+    procs = {"bad": start_node("optas.ros.host", ["--name", "bad_host", "--allow-dir", str(shared)], graph.core.env,
+                               open(logs["bad"], "w")),
+             "boot": start_node("optas.ros.host", ["--name", "boot_host", "--no-examples", "--manager", f"{boot}:Tiny",
+                                                   "--config", str(config), "target:=/boot/target"], graph.core.env,
+                                open(logs["boot"], "w"))}
+    try:
+        assert procs["bad"].wait(timeout=60) == 2, logs["bad"].read_text()
+        assert f"refusing to allow directory {shared}: {shared} is writable by every user" in logs["bad"].read_text()
+        rospy.wait_for_service("/boot_host/load", timeout=30.0)
+        st = wait_status("boot_host", lambda s: s["cycles"] > 0, timeout=10.0)
+        assert st["manager"] == f"{boot}:Tiny" and st["hz"] == 20.0 and st["cycles"] > 0, st
+        assert (tmp_path / "boot_ran").exists()
+        assert "optas.ros.figure_eight" not in st["allowed"], st
+        for spec in (FIG8, f"{boot}:Other"):
+            ok, text = client.load(spec, host="/boot_host")
+            assert not ok and "is not allowed" in text, text
+        _keeps_running("boot_host", f"{boot}:Tiny")
+        assert stop_process(procs["boot"]) == 0, logs["boot"].read_text()
+    finally:
+        for p in procs.values():
+            stop_process(p)
 
 
 def test_nodes_wait_for_the_master_then_connect(tmp_path):

@@ -14,6 +14,7 @@ import pytest
 from optas.exceptions import NotAllowedError
 from optas.ros.allowlist import (EXAMPLE_MODULES, MAX_SPEC_LEN, Allowlist, Target, check_module_location,
                                  split_entries, unsafe_directory)
+from optas.ros.host import resolve_manager_class
 
 FIG8 = "optas.ros.figure_eight:FigureEightController"
 
@@ -30,6 +31,22 @@ class Tiny(ROSController):
 
 class Other(Tiny):
     pass
+'''
+
+
+ONE_CONTROLLER = '''
+from optas.templates import ROSController
+
+
+class Only(ROSController):
+    def setup_solver(self):
+        return None
+
+    def reset(self):
+        pass
+
+    def get_target(self):
+        return [0.0]
 '''
 
 
@@ -205,3 +222,25 @@ def test_module_location_is_checked_without_running_it(tree):
         sys.path.remove(str(shared))
     assert not any(tree.markers.iterdir())
 
+
+def test_resolve_runs_only_admitted_code(tree):
+    """resolve_manager_class in this process: refused names never run; allowed ones do (the markers can appear)."""
+    write_module(tree.pkgs / "ual_evil.py", tree.markers / "evil")
+    write_module(tree.pkgs / "ual_okevil.py", tree.markers / "okevil")
+    write_module(tree.pkgs / "ual_ok" / "__init__.py", tree.markers / "ok")
+    write_module(tree.pkgs / "ual_ok" / "Tiny.py", tree.markers / "ok_Tiny_submodule")
+    a = Allowlist(["ual_ok:Tiny"], examples=False)
+    for spec in ("ual_evil:Tiny", "ual_okevil:Tiny", "ual_ok:Other", "ual_ok.Other"):
+        with pytest.raises(NotAllowedError):
+            resolve_manager_class(spec, a)
+    assert not any(tree.markers.iterdir())
+    assert resolve_manager_class("ual_ok.Tiny", a).__name__ == "Tiny"
+    assert sorted(p.name for p in tree.markers.iterdir()) == ["ok"]  # the package ran, its submodule Tiny did not
+    # the three spellings of the shipped example
+    for spec in (FIG8, "optas.ros.figure_eight.FigureEightController", "optas.ros.figure_eight"):
+        assert resolve_manager_class(spec, Allowlist()).__name__ == "FigureEightController"
+    # a module the list names a class of may be imported, but the one class it defines must be that class
+    (tree.pkgs / "ual_one.py").write_text(ONE_CONTROLLER)
+    with pytest.raises(NotAllowedError, match="Only is not a class the list names"):
+        resolve_manager_class("ual_one", Allowlist(["ual_one:Another"], examples=False))
+    assert resolve_manager_class("ual_one", Allowlist(["ual_one:Only"], examples=False)).__name__ == "Only"

@@ -12,6 +12,8 @@ Modules:
 - :mod:`optas.ros.host` — ``python -m optas.ros.host``: loads a
   :class:`optas.templates.ROSController` or :class:`~optas.templates.ROSPlanner`
   through the ``~load`` service, unloads it through ``~unload``.
+- :mod:`optas.ros.allowlist` — what the host may load, set by its operator at start-up.
+- :mod:`optas.ros.limits` — bounds on the configuration files and messages the nodes take from the graph.
 - :mod:`optas.ros.client` — Python and command-line client of the host.
 - :mod:`optas.ros.figure_eight` — a differential-IK controller tracing a figure of eight.
 - :mod:`optas.ros.demo` — ``optas ros-demo``: all of the above on one roscore.

@@ -11,7 +11,8 @@
   ``velocity`` a velocity command, one with only ``effort`` a torque command.
   Velocity and torque commands older than ``command_timeout`` seconds fall back
   to holding the current position. Commands with unknown joints, mismatched
-  lengths or NaN/inf are rejected, counted and logged;
+  lengths, more entries than the robot has joints or NaN/inf are rejected,
+  counted and logged;
 - publishes ``~status`` (``std_msgs/String``, JSON, latched, 1 Hz): steps,
   achieved rate, commands accepted and rejected, the last rejection;
 - sets ``robot_description`` to the URDF text when it is not set yet.
@@ -199,6 +200,12 @@ class SimulatorNode:
         self.rospy.logwarn(f"rejected a joint command: {why} ({n} rejected so far)")
 
     def _on_command(self, msg) -> None:
+        n = len(self.robot.joint_names)
+        # bounded before any per-entry work: a message of 10^6 names must not cost 10^6 look-ups or log lines
+        sizes = {f: len(getattr(msg, f)) for f in ("name", "position", "velocity", "effort")}
+        if any(size > n for size in sizes.values()):
+            big = ", ".join(f"{size} {f}" for f, size in sizes.items() if size > n)
+            return self._reject(f"{big} entries, more than the robot's {n} joints")
         names = list(msg.name)
         unknown = [nm for nm in names if nm not in self.robot.index]
         if not names:
