@@ -84,3 +84,11 @@ class InfeasibleError(SolveError):
 
 class NonFiniteValueError(OptasError, ValueError):
     """A seed or parameter value that is NaN or infinite where the problem uses it."""
+
+
+class InputLimitError(OptasError, ValueError):
+    """Input larger, longer or deeper than a bound its receiver sets (e.g. a YAML file of megabytes)."""
+
+
+class NotAllowedError(OptasError, PermissionError):
+    """A request for something its receiver's operator did not allow (e.g. a controller the ROS host may not load)."""
