@@ -69,6 +69,13 @@ def test_point_mass_mpc(tmp_path):
     assert m["min_clearance_m"] > 0.0  # never touched the moving obstacle
 
 
+def test_measured_state_mpc(tmp_path):
+    m = _run("measured_state_mpc", tmp_path)
+    assert m["cycles"] == 400 and m["failed_cycles"] == []
+    assert m["goals_reached"] == m["goals"] == 4
+    assert m["min_clearance_m"] > -1e-6  # the plant never entered the obstacle
+
+
 def test_mixed_integer(tmp_path):
     m = _run("mixed_integer", tmp_path)
     assert m["solved"]

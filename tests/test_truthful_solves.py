@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import optas
+from optas.examples import measured_state_mpc
 from optas.exceptions import InfeasibleError, NonFiniteValueError, SolveError
 
 # ----------------------------------------------------------------------------- problems
@@ -345,76 +346,21 @@ def test_a_row_of_the_measured_state_alone_is_not_enforced_and_later_ones_are():
     assert np.all(np.linalg.norm(plan[:, 1:], axis=0) >= 0.5 - 1e-6)  # out of the disc from t = 1 on
 
 
-T, DT, VMAX, AMAX, R = 20, 0.1, 1.0, 2.0, 0.3  # steps, s, m/s, m/s², m
-
-
-def mpc_problem():
-    """The point-mass MPC of issue 15: horizon 20, a moving obstacle, position and velocity limits,
-    bounded acceleration; the measured position is fixed by initial_configuration, the measured
-    velocity by fix_configuration."""
-    pm = optas.TaskModel("pm", 2, time_derivs=[0, 1], dlim={0: ([-3, -3], [3, 3]), 1: ([-VMAX] * 2, [VMAX] * 2)})
-    b = optas.OptimizationBuilder(T=T, tasks=pm, derivs_align=True)
-    y0, v0 = b.add_parameter("y0", 2), b.add_parameter("v0", 2)
-    goal, obs = b.add_parameter("goal", 2), b.add_parameter("obs", 2, T)
-    Y, dY = b.get_model_states("pm"), b.get_model_states("pm", 1)
-    b.initial_configuration("pm", y0)
-    b.fix_configuration("pm", v0, time_deriv=1, t=0)
-    b.integrate_model_states("pm", 1, dt=DT)
-    b.enforce_model_limits("pm", 0)
-    b.enforce_model_limits("pm", 1)
-    b.add_bound_inequality_constraint("acc", -AMAX, (dY[:, 1:] - dY[:, :-1]) / DT, AMAX)
-    b.add_geq_inequality_constraint("avoid", optas.sum1((Y - obs) ** 2), R ** 2)
-    b.add_cost_term("goal", optas.sumsqr(Y - goal))
-    b.add_cost_term("effort", 0.01 * optas.sumsqr(dY))
-    return b.build()
-
-
-def closed_loop_mpc(cycles: int, rng: np.random.Generator, edge_every: int = 25):
-    """:func:`mpc_problem` in closed loop with IPOPT, the shifted plan as seed.
-
-    The measured velocity is the plan's with noise of up to 1e-6, up to 1e-6 past its limit of
-    1 m/s when near it, and every ``edge_every``-th cycle exactly 1e-6 past it. The measured
-    position moves with it so that the predicted path ``y₁ = y₀ + dt·v₀`` stays the plan's: a
-    shifted path would put an obstacle row active at the next step out of reach by ~1e-7 (a truly
-    infeasible problem, which IPOPT reports as such). Returns (failed cycles, goals reached, positions).
-    """
-    solver = optas.CasADiSolver(mpc_problem()).setup("ipopt")
-    y, v = np.array([-2.0, 0.0]), np.zeros(2)
-    goals = [np.array([2.0, 0.0]), np.array([-2.0, 0.5])]
-    failed, reached, plan, path = 0, 0, None, []
-    for k in range(cycles):
-        t = k * DT
-        goal_k = goals[(k // 100) % 2]
-        ts = t + DT * np.arange(T)
-        o = np.vstack([0.3 * np.sin(0.5 * ts), 0.2 * np.cos(0.3 * ts)])
-        v_meas = v + rng.uniform(-1e-6, 1e-6, 2)
-        if k % edge_every == 0:
-            v_meas = np.where(np.abs(v) > 0.999, np.sign(v) * (VMAX + 1e-6), v_meas)
-        v_meas = np.clip(v_meas, -VMAX - 1e-6, VMAX + 1e-6)
-        y_meas = y - DT * (v_meas - v)
-        solver.reset_parameters({"y0": y_meas, "v0": v_meas, "goal": goal_k, "obs": o})
-        if plan is not None:
-            solver.reset_initial_seed({"pm/y": np.hstack([plan[0][:, 1:], plan[0][:, -1:]]),
-                                       "pm/dy": np.hstack([plan[1][:, 1:], plan[1][:, -1:]])})
-        sol = solver.solve()
-        failed += not solver.did_solve()
-        plan = (sol["pm/y"].full(), sol["pm/dy"].full())
-        # independent check of the plan the controller applies: limits, obstacle, integration
-        assert np.all(np.abs(plan[1][:, 1:]) <= VMAX + 1e-6)
-        assert np.all(np.sum((plan[0] - o) ** 2, axis=0) >= R ** 2 - 1e-6)
-        np.testing.assert_allclose(plan[0][:, 1:], plan[0][:, :-1] + DT * plan[1][:, :-1], atol=1e-6)
-        y, v = plan[0][:, 1].copy(), plan[1][:, 1].copy()
-        path.append(y)
-        if k % 100 == 99 and np.linalg.norm(y - goal_k) < 0.02:
-            reached += 1
-    return failed, reached, np.array(path)
-
-
 def test_closed_loop_mpc_with_measured_states_past_the_limits_never_fails():
-    failed, reached, path = closed_loop_mpc(2000, np.random.default_rng(15))
-    assert failed == 0
-    assert reached == 20  # every goal, each held for 100 cycles
-    assert np.max(np.abs(np.diff(path, axis=0))) > 0.099  # the velocity limit was met (0.1 m per step)
+    mpc = measured_state_mpc
+    plans = []
+
+    def check(k, plan_y, plan_dy, obs):  # independent check of every plan the controller applies
+        assert np.all(np.abs(plan_dy[:, 1:]) <= mpc.VMAX + 1e-6)
+        assert np.all(np.sum((plan_y - obs) ** 2, axis=0) >= mpc.RADIUS ** 2 - 1e-6)
+        np.testing.assert_allclose(plan_y[:, 1:], plan_y[:, :-1] + mpc.DT * plan_dy[:, :-1], atol=1e-6)
+        plans.append(np.max(np.abs(plan_dy[:, 0])))
+
+    result = mpc.closed_loop(2000, seed=15, on_cycle=check)
+    assert result.failed == []
+    assert result.goals_reached == result.goals == 20  # every goal, each held for 100 cycles
+    assert max(plans) > mpc.VMAX  # measured velocities past the limit were fed back
+    assert np.max(np.abs(np.diff(result.path, axis=0))) > 0.099  # the velocity limit was met (0.1 m per step)
 
 
 # ----------------------------------------------------------------------------- reporting
@@ -493,3 +439,29 @@ def test_a_non_finite_value_of_an_unused_parameter_warns_once_and_the_solve_goes
         solver.reset_parameters({"goal": [1.0, 2.0], "release_time": np.nan})
     with pytest.raises(NonFiniteValueError, match=r"'goal': entry \[1,0\] is inf; a parameter the problem uses"):
         solver.reset_parameters({"goal": [1.0, np.inf]})
+
+
+def test_a_backend_written_for_the_published_package_is_judged_like_the_others():
+    class Claims(optas.solver.Solver):
+        """Reports success whatever it returns, as a published-style backend may."""
+
+        def setup(self, answer):
+            self.answer = np.asarray(answer, dtype=float)
+            self._is_setup = True
+            return self
+
+        def _solve(self):
+            self._stats = {"success": True, "return_status": "converged", "iter_count": 3}
+            return self.answer.copy()
+
+    opt = qp_switch()  # 1 ≤ y₀ + y₁ ≤ lim
+    good = Claims(opt).setup([0.5, 0.5])
+    good.reset_parameters({"lim": 3.0})
+    good.solve()
+    assert good.did_solve() and good.number_of_iterations() == 3 and good.stats()["return_status"] == "converged"
+    bad = Claims(opt).setup([2.0, 2.0])  # y₀ + y₁ = 4 > 3
+    bad.reset_parameters({"lim": 3.0})
+    bad.solve()
+    assert not bad.did_solve()
+    assert bad.status.status.startswith("constraints violated at the returned point: constraint upper[0] = 4 "
+                                        "outside [-inf, 3]")

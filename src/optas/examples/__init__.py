@@ -20,6 +20,7 @@ EXAMPLES: Dict[str, str] = {
     "dual_arm": "two arms in one problem, placed with base frames",
     "point_mass_planner": "plan a point mass around an obstacle (a task model)",
     "point_mass_mpc": "closed-loop MPC: moving obstacle, changing goal, warm start",
+    "measured_state_mpc": "MPC fed its measured state, velocity at and just past its limit: no failed cycle",
     "mixed_integer": "mixed-integer planner around a box (bonmin, big-M)",
     "pushing": "non-prehensile pushing with complementarity constraints, then arm tracking",
     "sphere_collision": "sphere collision avoidance for several links",
