@@ -76,6 +76,16 @@ def test_measured_state_mpc(tmp_path):
     assert m["min_clearance_m"] > -1e-6  # the plant never entered the obstacle
 
 
+def test_ik_dataset(tmp_path):
+    import trac_ik  # noqa: F401  (the test extra installs pytracik: a missing one must fail, not skip)
+    m = _run("ik_dataset", tmp_path, targets=150, engines=("serial", "threads"))
+    assert m["targets"] == 150 and m["answers_identical"]
+    assert min(m["reached"].values()) >= 0.95
+    assert [r[0] for r in m["rows"]][-1].startswith("TracIK")
+    data = np.load(m["files"][1])
+    assert data["q"].shape == (150, 7) and data["reached"].mean() >= 0.95
+
+
 def test_mixed_integer(tmp_path):
     m = _run("mixed_integer", tmp_path)
     assert m["solved"]
@@ -124,7 +134,7 @@ def test_experiment1_2d_reaches_farther(tmp_path):
 
 
 def test_experiment2(tmp_path, capsys):
-    pytest.importorskip("trac_ik", reason="pip install pytracik for the TracIK reference")
+    import trac_ik  # noqa: F401  (the test extra installs pytracik: a missing one must fail, not skip)
     m = _run("experiment2", tmp_path, cycles=60)
     results = m["results"]
     assert ("tracik", False) in results

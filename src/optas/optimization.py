@@ -35,6 +35,7 @@ import casadi as cs
 import numpy as np
 
 from .bounds import BoundConflict, StandardBounds, entry_namer
+from .layout import Layout
 from .sx_container import SXContainer
 
 
@@ -131,7 +132,27 @@ class Optimization:
         self.cost = cs.SX(0) if not cost_terms else cs.sum1(cs.vertcat(*cost_terms.values()))
         self.f = cs.Function("f", [self.x, self.p], [self.cost], ["x", "p"], ["f"])
         self._cache: Dict[str, object] = {}
+        self.layout = Layout.of(decision_variables, parameters, self.models)
         self._split_rows()
+
+    # ------------------------------------------------------------------ pickling
+
+    def __reduce__(self):
+        """Pickle as the constructor's arguments, CasADi expressions in one shared context.
+
+        Symbols are shared between expressions (``x`` appears in the cost and in every
+        constraint), which CasADi keeps only inside ``casadi.global_pickle_context()``; the
+        state is pickled inside one here, so ``pickle``, cloudpickle (Ray, Dask) and loky can
+        send a problem to another process. Cached functions are not sent: they are rebuilt there
+        on first use (a compiled one points at its library by path, which need not exist there).
+        """
+        import pickle
+
+        state = (self.decision_variables, self.parameters, self.cost_terms, self.constraints, self.models,
+                 self._is_quadratic)
+        with cs.global_pickle_context():
+            data = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        return _unpickle_problem, (type(self), data)
 
     # --------------------------------------------------------------- standard form
 
@@ -421,6 +442,14 @@ def _geq_form(c: Constraint) -> cs.SX:
     if up_rows:
         parts.append(c.ub[up_rows] - c.g[up_rows])
     return cs.vertcat(*parts) if parts else cs.SX(0, 1)
+
+
+def _unpickle_problem(cls: type, data: bytes) -> "Optimization":
+    import pickle
+
+    with cs.global_unpickle_context():
+        state = pickle.loads(data)
+    return cls(*state)
 
 
 def violation_measure(r: cs.SX, lo: cs.SX, up: cs.SX) -> cs.SX:

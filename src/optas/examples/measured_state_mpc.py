@@ -92,7 +92,9 @@ def closed_loop(cycles: int, solver: Optional[optas.solver.Solver] = None, noise
     rng = np.random.default_rng(seed)
     y, v = np.array([-2.0, 0.0]), np.zeros(2)
     failed: List[Tuple[int, str]] = []
-    reached, plan, path, clearance, times = 0, None, [], [], []
+    # preallocated, so a soak of many cycles measures the controller's memory, not its log's
+    path, clearance, times = np.zeros((cycles, 2)), np.zeros(cycles), np.zeros(cycles)
+    reached, plan = 0, None
     for k in range(cycles):
         goal = GOALS[(k // HOLD) % 2]
         obs = obstacle_path(k * DT)
@@ -106,20 +108,20 @@ def closed_loop(cycles: int, solver: Optional[optas.solver.Solver] = None, noise
                                        "pm/dy": np.hstack([plan[1][:, 1:], plan[1][:, -1:]])})
         start = time.perf_counter()
         sol = solver.solve()
-        times.append(1e3 * (time.perf_counter() - start))
+        times[k] = 1e3 * (time.perf_counter() - start)
         if not solver.did_solve():
             failed.append((k, solver.status.status))
         plan = (sol["pm/y"].full(), sol["pm/dy"].full())
         if on_cycle is not None:
             on_cycle(k, plan[0], plan[1], obs)
         y, v = plan[0][:, 1].copy(), plan[1][:, 1].copy()
-        path.append(y)
-        clearance.append(np.linalg.norm(y - obstacle_path((k + 1) * DT)[:, 0]) - RADIUS)
+        path[k] = y
+        clearance[k] = np.linalg.norm(y - obstacle_path((k + 1) * DT)[:, 0]) - RADIUS
         if k % HOLD == HOLD - 1 and np.linalg.norm(y - goal) < 0.02:
             reached += 1
         if progress is not None:
             progress(k + 1)
-    return LoopResult(failed, reached, cycles // HOLD, np.array(path), float(np.min(clearance)), np.array(times))
+    return LoopResult(failed, reached, cycles // HOLD, path, float(np.min(clearance)), times)
 
 
 def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> dict:

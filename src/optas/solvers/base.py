@@ -25,47 +25,24 @@ reports work through index slices precomputed once at construction.
 from __future__ import annotations
 
 import abc
+import functools
 import math
 import time
 import warnings
-from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional, Tuple
 
 import casadi as cs
 import numpy as np
 
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
-from ..models import RobotModel
 from ..optimization import Optimization, Violation
-from ..sx_container import SXContainer
+from ..layout import Slot
 from ._dm import DMView
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
 #: conflicts named in a status text (the rest are counted; all are in ``status.conflicts``)
 _CONFLICTS_SHOWN = 3
-
-
-@dataclass(frozen=True)
-class _Slot:
-    """Where one labelled m×n array sits in a stacked vector."""
-
-    start: int
-    shape: Tuple[int, int]
-    rows: Optional[np.ndarray] = None  # for a robot state name: the optimised rows of a full ndof array
-    full_rows: int = 0
-
-    @property
-    def size(self) -> int:
-        return self.shape[0] * self.shape[1]
-
-
-def _slots(container: SXContainer) -> Dict[str, _Slot]:
-    out, i = {}, 0
-    for label, value in container.items():
-        out[label] = _Slot(i, value.shape)
-        i += value.numel()
-    return out
 
 
 def _to_array(value, key: str) -> np.ndarray:
@@ -93,6 +70,29 @@ class Solver(abc.ABC):
     #: problem classes this backend accepts (``None``: all of them)
     accepted_problem_types: Optional[tuple] = None
 
+    def __init_subclass__(cls, **kwargs):
+        """Make every backend's ``setup`` record its arguments, so that :meth:`spec` can rebuild the
+        solver elsewhere (a batch worker) without pickling the live backend."""
+        super().__init_subclass__(**kwargs)
+        setup = cls.__dict__.get("setup")
+        if setup is None or getattr(setup, "_records_its_call", False):
+            return
+
+        @functools.wraps(setup)
+        def recorded(self, *args, **kw):
+            outermost = not getattr(self, "_in_setup", False)
+            if outermost:  # a subclass's setup calling super().setup is one call, the outer one
+                self._setup_call = (args, dict(kw))
+                self._in_setup = True
+            try:
+                return setup(self, *args, **kw)
+            finally:
+                if outermost:
+                    self._in_setup = False
+
+        recorded._records_its_call = True
+        cls.setup = recorded
+
     def __init__(self, optimization: Optimization, error_on_fail: bool = False, feasibility_tol: float = 1e-6):
         self.opt = optimization
         self.error_on_fail = bool(error_on_fail)
@@ -103,14 +103,11 @@ class Solver(abc.ABC):
         nx, np_ = optimization.nx, optimization.np
         self._x0 = np.zeros(nx)
         self._p = np.zeros(np_)
-        self._x_slots = _slots(optimization.decision_variables)
-        self._p_slots = _slots(optimization.parameters)
-        self._add_state_aliases()
-        self._output_plan = self._make_output_plan()
+        self.layout = optimization.layout
         # concat(x, p) of the last solve; the result DMs are read straight out of it
         self._xp = np.zeros(nx + np_)
         self._result_views = [(label, DMView(cs.Sparsity.dense(*idx.shape), self._xp, idx.ravel(order="F")))
-                              for label, idx in self._output_plan]
+                              for label, idx in self.layout.outputs]
         self._x_opt: Optional[np.ndarray] = None
         self._stats: dict = {}
         self._report: Optional[BackendReport] = None
@@ -147,26 +144,7 @@ class Solver(abc.ABC):
 
     # ------------------------------------------------------------------ labels
 
-    def _add_state_aliases(self) -> None:
-        """Accept a model state name (``"kuka/q"``) as its ``/x`` label, full ``ndof`` rows too."""
-        self._x_alias: Dict[str, _Slot] = {}
-        self._p_alias: Dict[str, str] = {}
-        for model in self.opt.models:
-            for d in model.time_derivs:
-                label = model.state_optimized_name(d)
-                slot = self._x_slots.get(label)
-                if slot is None:
-                    continue
-                if isinstance(model, RobotModel) and model.num_param_joints:
-                    self._x_alias[model.state_name(d)] = _Slot(slot.start, slot.shape,
-                                                               np.array(model.optimized_joint_indexes), model.ndof)
-                else:
-                    self._x_alias[model.state_name(d)] = slot
-            if isinstance(model, RobotModel) and 0 in model.time_derivs and model.state_parameter_name(0) in self._p_slots:
-                # Label used by older releases of the published package.
-                self._p_alias[f"{model.get_name()}/P"] = model.state_parameter_name(0)
-
-    def _write(self, target: np.ndarray, slot: _Slot, key: str, value, parameters: bool = False) -> None:
+    def _write(self, target: np.ndarray, slot: Slot, key: str, value, parameters: bool = False) -> None:
         a = value if type(value) is np.ndarray and value.dtype == np.float64 else _to_array(value, key)
         m, n = slot.shape
         if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
@@ -185,7 +163,7 @@ class Solver(abc.ABC):
             self._check_non_finite(slot, key, flat, parameters)
         target[slot.start: slot.start + slot.size] = flat
 
-    def _check_non_finite(self, slot: _Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
+    def _check_non_finite(self, slot: Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
         """Refuse NaN/inf where the problem uses the value; warn once per label where nothing does."""
         bad = np.flatnonzero(~np.isfinite(flat))
         m = slot.shape[0]
@@ -207,50 +185,29 @@ class Solver(abc.ABC):
     def reset_initial_seed(self, x0: Dict[str, object]) -> None:
         """Set the initial guess by decision-variable label (model state names accepted); missing labels are zero."""
         self._x0[:] = 0.0
-        for key, value in (x0 or {}).items():
-            slot = self._x_slots.get(key) or self._x_alias.get(key)
-            if slot is None:
-                if key in self._p_slots:
-                    raise KeyError(f"{key!r} is a parameter; set it with reset_parameters")
-                raise unknown_name("decision variable", key, list(self._x_slots) + list(self._x_alias))
-            self._write(self._x0, slot, key, value)
+        self._write_dict(self._x0, x0, parameters=False)
 
     def reset_parameters(self, p: Dict[str, object]) -> None:
         """Set the parameters by label; missing labels are zero."""
         self._p[:] = 0.0
-        for key, value in (p or {}).items():
-            label = self._p_alias.get(key, key)
-            slot = self._p_slots.get(label)
+        self._write_dict(self._p, p, parameters=True)
+
+    def _write_dict(self, target: np.ndarray, values: Optional[Dict[str, object]], parameters: bool) -> None:
+        """Write ``values`` (label → array) into the stacked ``target`` (x or p), checking every key."""
+        layout = self.layout
+        for key, value in (values or {}).items():
+            slot = layout.p_slot(key) if parameters else layout.x_slot(key)
             if slot is None:
-                if key in self._x_slots or key in self._x_alias:
-                    raise KeyError(f"{key!r} is a decision variable; set its guess with reset_initial_seed")
-                raise unknown_name("parameter", key, self._p_slots)
-            self._write(self._p, slot, key, value, parameters=True)
+                if parameters:
+                    if layout.x_slot(key) is not None:
+                        raise KeyError(f"{key!r} is a decision variable; set its guess with reset_initial_seed")
+                    raise unknown_name("parameter", key, layout.p)
+                if layout.p_slot(key) is not None:
+                    raise KeyError(f"{key!r} is a parameter; set it with reset_parameters")
+                raise unknown_name("decision variable", key, list(layout.x) + list(layout.x_aliases))
+            self._write(target, slot, key, value, parameters=parameters)
 
     # ------------------------------------------------------------------ results
-
-    def _make_output_plan(self) -> List[Tuple[str, np.ndarray]]:
-        """``(label, index array into concat(x, p))`` for every entry of the result dict."""
-        nx = self.opt.nx
-        plan = []
-        for label, slot in self._x_slots.items():
-            idx = slot.start + np.arange(slot.size).reshape(slot.shape, order="F")
-            plan.append((label, idx))
-        for model in self.opt.models:
-            for d in model.time_derivs:
-                xs = self._x_slots[model.state_optimized_name(d)]
-                X = xs.start + np.arange(xs.size).reshape(xs.shape, order="F")
-                if isinstance(model, RobotModel):
-                    ps = self._p_slots[model.state_parameter_name(d)]
-                    P = nx + ps.start + np.arange(ps.size).reshape(ps.shape, order="F")
-                    full = np.zeros((model.ndof, xs.shape[1]), dtype=int)
-                    full[model.optimized_joint_indexes, :] = X
-                    if model.num_param_joints:
-                        full[model.parameter_joint_indexes, :] = P
-                    plan.append((model.state_name(d), full))
-                else:
-                    plan.append((model.state_name(d), X))
-        return plan
 
     def solve(self) -> Dict[str, cs.DM]:
         """Solve from the current seed and parameters; return every variable and model state by label.
@@ -258,6 +215,15 @@ class Solver(abc.ABC):
         After a failure the dict holds the backend's last iterate where it has one, else the seed
         (:attr:`status` says which, and what failed).
         """
+        x = self._solve_once()
+        nx = x.size
+        self._xp[:nx] = x
+        self._xp[nx:] = self._p
+        # CasADi's DM constructor costs about as much as a small solve; DMView copies the values in directly.
+        return {label: view() for label, view in self._result_views}
+
+    def _solve_once(self) -> np.ndarray:
+        """One solve with its verdict (:attr:`status`); the stacked ``x``, without the result dict."""
         if not self._is_setup:
             raise RuntimeError(f"{type(self).__name__}.solve() called before setup()")
         start = time.perf_counter()
@@ -293,11 +259,53 @@ class Solver(abc.ABC):
             error = InfeasibleError if conflicts else SolveError
             raise error(f"{type(self).__name__} failed: {self._status.status}", self._status, self,
                         **({"conflicts": conflicts} if conflicts else {}))
-        nx = x.size
-        self._xp[:nx] = x
-        self._xp[nx:] = self._p
-        # CasADi's DM constructor costs about as much as a small solve; DMView copies the values in directly.
-        return {label: view() for label, view in self._result_views}
+        return x
+
+    def solve_batch(self, params, seeds=None, *, engine="auto", chunk_size: Optional[int] = None,
+                    multistart: int = 0, progress: bool = False, seed: int = 0,
+                    accept: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None):
+        """Solve many problems of this kind: entry ``i`` is ``reset_parameters(params[i])``,
+        ``reset_initial_seed(seeds[i])`` and :meth:`solve`, on every core or machine.
+
+        Args:
+            params: a sequence of N dicts (the keys of :meth:`reset_parameters`; missing labels are
+                zero), or a dict of arrays with a leading batch axis N.
+            seeds: the same for :meth:`reset_initial_seed`; ``None``: every entry starts from the
+                current seed.
+            engine: ``"serial"``, ``"threads"``, ``"processes"``, ``"ray"``, ``"dask"``, ``"auto"``
+                (threads where the plugin is thread-safe, else processes), or an engine object of
+                :mod:`optas.batch` (kept warm across calls).
+            chunk_size: entries per task (default: about eight tasks per worker, at most 2048).
+            multistart: rounds of re-solving failed entries from fresh seeds (deterministic per
+                entry, round and ``seed``).
+            progress: draw a progress bar (tqdm) on stderr.
+            seed: base of the multi-start seeds.
+            accept: ``(x, p) → bools``: a further test of solved entries, on the stacked answers and
+                parameters of a chunk (``n×nx``, ``n×np``); an entry it rejects counts as failed (and
+                is restarted). Workers call it, so it must pickle (a module-level function, or a
+                ``functools.partial`` of one). E.g. "the end effector reached its target", where a
+                cost-only IK may converge to a local minimum.
+
+        Returns:
+            :class:`optas.batch.BatchResult`: N result dicts in input order, with ``success``,
+            ``status``, ``iterations``, ``max_violation``, ``stack(label)`` and ``stats``.
+        """
+        from ..batch import solve_batch
+
+        return solve_batch(self, params, seeds, engine=engine, chunk_size=chunk_size, multistart=multistart,
+                           progress=progress, seed=seed, accept=accept)
+
+    def spec(self):
+        """A small, picklable description of this solver (the problem, the constructor's and
+        ``setup``'s arguments) from which :meth:`optas.batch.SolverSpec.build` makes the same solver
+        in another process; the live backend is never pickled."""
+        from ..batch.spec import SolverSpec
+
+        if not self._is_setup or not hasattr(self, "_setup_call"):
+            raise RuntimeError(f"{type(self).__name__}.spec() needs a solver that has been set up")
+        args, kwargs = self._setup_call
+        return SolverSpec(type(self), self.opt, {"error_on_fail": self.error_on_fail,
+                                                 "feasibility_tol": self.feasibility_tol}, args, kwargs)
 
     @property
     def status(self) -> Optional[SolveStatus]:
@@ -413,25 +421,18 @@ class Solver(abc.ABC):
     # ------------------------------------------------------------ evaluation
 
     def _vectors(self, x, p) -> Tuple[np.ndarray, np.ndarray]:
-        def vec(value, slots: Dict[str, _Slot], size: int, aliases: Dict[str, object], kind: str) -> np.ndarray:
+        def vec(value, size: int, parameters: bool) -> np.ndarray:
             if isinstance(value, dict):
                 out = np.zeros(size)
-                for key, v in value.items():
-                    slot = slots.get(key)
-                    if slot is None:
-                        alias = aliases.get(key)
-                        slot = slots.get(alias) if isinstance(alias, str) else alias
-                    if slot is None:
-                        raise unknown_name(kind, key, list(slots) + list(aliases))
-                    self._write(out, slot, key, v, parameters=kind == "parameter")
+                self._write_dict(out, value, parameters)
                 return out
+            kind = "parameter" if parameters else "decision variable"
             a = _to_array(value, kind).flatten()
             if a.size != size:
                 raise ShapeError(f"expected a stacked {kind} vector of {size} entries, got {a.size}")
             return a
 
-        return (vec(x, self._x_slots, self.opt.nx, self._x_alias, "decision variable"),
-                vec(p if p is not None else self._p, self._p_slots, self.opt.np, self._p_alias, "parameter"))
+        return vec(x, self.opt.nx, False), vec(p if p is not None else self._p, self.opt.np, True)
 
     def evaluate_cost(self, x, p=None) -> float:
         """Cost at ``x`` (stacked vector or result dict) and ``p`` (vector or dict; current parameters by default)."""

@@ -1,0 +1,153 @@
+"""Batch pose IK: solves per second per engine and chunk size, beside TracIK on the same targets.
+
+The problem is optas.examples.ik_dataset's (KUKA LWR, cost 100‖p − p*‖² + 10‖R − R*‖²_F, joint
+limits, sqpmethod over qrqp with eigen-reflect convexification, the fast path with compiled
+derivatives), every entry from the middle of the joint ranges. Measured in one run:
+
+* the raw native map (CasADi's serial map over the native batch function: one call, no Python per
+  entry) and the serial engine against it;
+* threads (CasADi's thread map), processes (loky), Ray and Dask with 1 and 2 warm workers, per
+  chunk size, with the solver builds per worker;
+* the per-task overhead of each engine (tasks of one trivial entry);
+* TracIK on the same targets, one core, called directly (quaternions computed before the clock);
+* a multi-start data set (entries count as solved only when the pose is reached).
+
+Success is one criterion for all in the throughput rows: did_solve() for optas, a solution found
+for TracIK; the data-set row and TracIK's "reached" use the same pose tolerance (1e-5 m, 1e-4).
+
+    python benchmarks/cases/batch_ik.py [--targets 4000] [--quick] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def timed(fn):
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--targets", type=int, default=4000)
+    ap.add_argument("--quick", action="store_true", help="400 targets, fewer chunk sizes, no Ray/Dask")
+    ap.add_argument("--multistart", type=int, default=6)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    n = 400 if args.quick else args.targets
+
+    import optas
+    import optas.batch
+    from optas.batch.native import NativeBatch
+    from optas.examples import _common as C
+    from optas.examples import ik_dataset as D
+
+    urdf, ee = C.kuka_lwr()
+    robot, opt = D.pose_ik_problem(urdf, ee)
+    solver = D.make_solver(opt)
+    name = robot.get_name()
+    data = D.random_targets(robot, ee, n, seed=2)
+    lo, up = (np.asarray(v, dtype=float).ravel() for v in (robot.lower_actuated_joint_limits,
+                                                           robot.upper_actuated_joint_limits))
+    seed_q = 0.5 * (lo + up)
+    seeds = {f"{name}/q": np.tile(seed_q, (n, 1))}
+    rows, report = [], {"targets": n, "cores": os.cpu_count()}
+
+    from optas.batch import inputs
+
+    P = inputs.stack(solver, data, n, parameters=True)
+    X0 = inputs.stack(solver, seeds, n, parameters=False)
+    raw = NativeBatch(solver, 1, parallelization="serial")
+    raw.solve(X0[:8], P[:8])  # first call builds the map
+    (confirmed, X_raw, _), t_raw = timed(lambda: raw.solve(X0, P))
+    rows.append(("raw native map (one serial call)", n / t_raw, confirmed.mean(), "—"))
+    report["raw_native_per_s"] = n / t_raw
+
+    def engine_row(label, engine, chunk=None, **kw):
+        r, t = timed(lambda: solver.solve_batch(data, seeds, engine=engine, chunk_size=chunk, **kw))
+        rows.append((label, n / t, r.solved_fraction, r.stats["builds_per_worker"]))
+        report[label] = {"per_s": n / t, "solved": r.solved_fraction, "builds": r.stats["builds_per_worker"],
+                         "retries": r.stats["retries"], "chunks": r.stats["chunks"]}
+        return r, n / t
+
+    serial, serial_rate = engine_row("serial engine", "serial", 256)
+    report["serial_vs_raw"] = serial_rate / report["raw_native_per_s"]
+    print(f"serial within {100 * (1 - report['serial_vs_raw']):.1f} % of the raw native map", file=sys.stderr)
+    chunks = (64, 256) if args.quick else (16, 64, 256, 1024)
+    for chunk in chunks:
+        with optas.batch.Threads(2) as th:
+            r, rate = engine_row(f"threads ×2, chunk {chunk}", th, chunk)
+            report.setdefault("threads_identical", True)
+            report["threads_identical"] &= bool(np.array_equal(r.x, serial.x))
+    engines = [("processes", lambda k: optas.batch.Processes(k))]
+    if not args.quick:
+        engines.append(("ray", lambda k: optas.batch.Ray(workers=k)))
+        engines.append(("dask", lambda k: optas.batch.Dask(workers=k)))
+    for label, make in engines:
+        for k in (1, 2):
+            with make(k) as eng:
+                solver.solve_batch(data, seeds, engine=eng, chunk_size=64)  # warm: each worker builds once
+                for chunk in ((256,) if args.quick else (64, 256)):
+                    engine_row(f"{label} ×{k} warm, chunk {chunk}", eng, chunk)
+                # per-task overhead: one-entry tasks of a trivial problem
+                tiny = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 1))
+                y = tiny.get_model_state("m", 0)
+                a = tiny.add_parameter("a")
+                tiny.add_cost_term("c", optas.sumsqr(y - a))
+                ts = optas.CasADiSolver(tiny.build()).setup("qrqp")
+                ts.solve_batch({"a": np.zeros(4 * k)}, engine=eng, chunk_size=1)
+                tasks = 200
+                (_, t_tasks) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine=eng, chunk_size=1))
+                (_, t_local) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine="serial"))
+                report[f"{label} ×{k} per-task overhead ms"] = 1e3 * (t_tasks * k - t_local) / tasks
+    ref = D.tracik_on(urdf, robot.get_root_link(), ee, data, seed_q, (lo, up))
+    if ref is not None:
+        rows.append(("TracIK (one core, direct call)", n / ref["wall_s"], ref["found"].mean(), "—"))
+        report["tracik_per_s"] = n / ref["wall_s"]
+        pos, rot = D.errors(robot, ee, ref["q"], data)
+        report["tracik_reached"] = float(np.mean(ref["found"] & (pos <= D.POS_TOL) & (rot <= D.ROT_TOL)))
+    accept = functools.partial(D.pose_reached, urdf=urdf, ee=ee)
+    best = "threads"
+    ds, t_ds = timed(lambda: solver.solve_batch(data, seeds, engine=best, multistart=args.multistart, accept=accept))
+    report["dataset"] = {"engine": best, "per_s": n / t_ds, "reached": ds.solved_fraction,
+                         "restarts": ds.stats["restarts"], "multistart": args.multistart}
+
+    print(f"\nbatch pose IK, {n} targets, KUKA LWR, {os.cpu_count()} cores")
+    print(f"{'configuration':40s} {'solves/s':>9s} {'solved':>7s}  builds per worker")
+    for label, rate, frac, builds in rows:
+        print(f"{label:40s} {rate:9.0f} {100 * frac:6.1f}%  {builds}")
+    for key in sorted(k for k in report if k.endswith("overhead ms")):
+        print(f"{key:40s} {report[key]:9.2f} ms")
+    d = report["dataset"]
+    print(f"multi-start data set ({best}, multistart={d['multistart']}): {d['per_s']:.0f} targets/s, "
+          f"{100 * d['reached']:.2f} % reached ({d['restarts']} restarts)"
+          + (f"; TracIK reached {100 * report['tracik_reached']:.2f} % at {report['tracik_per_s']:.0f}/s"
+             if ref is not None else ""))
+    serial1 = report["serial engine"]["per_s"]
+    for key in [k for k in report if isinstance(report[k], dict) and "×2" in k]:
+        print(f"  {key}: {report[key]['per_s'] / serial1:.2f}× serial")
+    # The written estimate: per-core throughput times workers times the measured 2-worker efficiency.
+    eff = max((report[k]["per_s"] / (2 * serial1) for k in report if isinstance(report[k], dict) and "×2" in k),
+              default=1.0)
+    report["estimate_16_cores_per_s"] = 16 * serial1 * eff
+    report["estimate_4x16_ray_per_s"] = 4 * 16 * serial1 * eff
+    print(f"estimate: 16-core node ≈ {report['estimate_16_cores_per_s']:.0f} solves/s; "
+          f"4 such nodes on Ray ≈ {report['estimate_4x16_ray_per_s']:.0f} solves/s "
+          f"(at the {100 * eff:.0f} % per-worker efficiency measured from 1 to 2 workers)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2, default=str)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""Solving one chunk of a batch in one process: the entries, then multi-start rounds for the failed ones.
+
+Every engine ends here, in the caller's process (serial, threads) or in a
+worker (processes, Ray, Dask). An entry is exactly ``reset_parameters`` +
+``reset_initial_seed`` + ``solve()`` on the solver; with threads, the chunk is
+one call of CasADi's thread map over the native batch function
+(:mod:`optas.batch.native`) and only the entries it could not confirm are
+solved one by one. Fresh multi-start seeds depend only on the entry's index,
+the round and the batch's seed, so a retried chunk gives the same answers.
+"""
+
+from __future__ import annotations
+
+from typing import List, NamedTuple
+
+import numpy as np
+
+
+class ChunkResult(NamedTuple):
+    """The answers of one chunk, in its entries' order.
+
+    Attributes:
+        start: index of the chunk's first entry in the batch.
+        x: ``n × nx`` stacked decision variables.
+        success, iterations, max_violation: one value per entry.
+        status: one text per entry (as :attr:`SolveStatus.status`).
+        restarts: multi-start solves spent on this chunk.
+        worker: the process that solved it; ``built``: whether it built its solver for it.
+    """
+
+    start: int
+    x: np.ndarray
+    success: np.ndarray
+    status: List[str]
+    iterations: np.ndarray
+    max_violation: np.ndarray
+    restarts: int = 0
+    worker: str = ""
+    built: bool = False
+
+
+def solve_entries(solver, P: np.ndarray, X0: np.ndarray, native=None, accept=None) -> ChunkResult:
+    """Solve each row of ``P`` from the same row of ``X0`` (``native``: a thread-mapped batch function;
+    ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`)."""
+    n = P.shape[0]
+    x = np.empty((n, solver.opt.nx))
+    success = np.zeros(n, dtype=bool)
+    iterations = np.full(n, -1, dtype=int)
+    violation = np.full(n, np.inf)
+    status = [""] * n
+    todo = np.arange(n)
+    if native is not None:
+        confirmed, xs, viol = native.solve(X0, P)
+        x[:] = xs
+        violation[:] = viol
+        for i in np.flatnonzero(confirmed):
+            success[i], status[i] = True, "solved (KKT and bounds checked, thread map)"
+        todo = np.flatnonzero(~confirmed)  # the plugin's own words for the rest
+    raised = solver.error_on_fail
+    solver.error_on_fail = False  # a failed entry is an answer of the batch, never an exception
+    p_before, x0_before = solver._p.copy(), solver._x0.copy()  # the caller's seed and parameters stay
+    try:
+        for i in todo:
+            solver._p[:] = P[i]
+            solver._x0[:] = X0[i]
+            x[i] = solver._solve_once()
+            st = solver.status
+            success[i], status[i] = st.success, st.status
+            iterations[i], violation[i] = st.iterations, st.max_violation
+    finally:
+        solver.error_on_fail = raised
+        solver._p[:], solver._x0[:] = p_before, x0_before
+    if accept is not None and success.any():
+        rejected = success & ~np.asarray(accept(x, P), dtype=bool).ravel()
+        for i in np.flatnonzero(rejected):
+            status[i] = f"not accepted by {getattr(accept, '__name__', 'accept')}: {status[i]}"
+        success &= ~rejected
+    return ChunkResult(0, x, success, status, iterations, violation)
+
+
+def fresh_seeds(solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray, round_: int, seed: int) -> np.ndarray:
+    """Seeds for multi-start round ``round_`` of batch ``entries``: uniform within the finite bounds
+    at each entry's parameters, and the entry's seed plus unit Gaussian noise where a bound is infinite."""
+    bounds = solver.opt.bounds_function()
+    out = np.empty_like(X0)
+    for k, (entry, p, x0) in enumerate(zip(entries, P, X0)):
+        rng = np.random.default_rng([int(seed), int(entry), int(round_)])
+        lbx, ubx = (np.asarray(b).ravel() for b in bounds(p)[:2])
+        finite = np.isfinite(lbx) & np.isfinite(ubx)
+        out[k] = np.where(finite, rng.uniform(np.where(finite, lbx, 0.0), np.where(finite, ubx, 1.0)),
+                          x0 + rng.standard_normal(x0.size))
+    return out
+
+
+def solve_chunk(solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
+                native=None, worker: str = "", built: bool = False, accept=None) -> ChunkResult:
+    """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
+    of restarts for the failed ones; a restart's answer replaces the entry's when it solves."""
+    result = solve_entries(solver, P, X0, native, accept)
+    restarts = 0
+    for round_ in range(1, multistart + 1):
+        failed = np.flatnonzero(~result.success)
+        if not failed.size:
+            break
+        seeds = fresh_seeds(solver, P[failed], X0[failed], start + failed, round_, seed)
+        again = solve_entries(solver, P[failed], seeds, native, accept)
+        restarts += failed.size
+        for j, i in enumerate(failed):
+            if again.success[j]:
+                result.x[i] = again.x[j]
+                result.success[i] = True
+                result.status[i] = f"{again.status[j]} (restart {round_})"
+                result.iterations[i] = again.iterations[j]
+                result.max_violation[i] = again.max_violation[j]
+    return result._replace(start=start, restarts=restarts, worker=worker, built=built)
+
+
+def worker_solve(data: bytes, digest: str, start: int, P: np.ndarray, X0: np.ndarray, multistart: int,
+                 seed: int, accept=None) -> ChunkResult:
+    """A chunk solved in a worker process, with the solver of pickled spec ``data`` (built once there)."""
+    from .spec import worker_id, worker_solver
+
+    solver, built = worker_solver(data, digest)
+    return solve_chunk(solver, start, P, X0, multistart, seed, worker=worker_id(), built=built, accept=accept)

@@ -1,0 +1,65 @@
+"""Batch inputs as stacked matrices: one row per entry, in the problem's ``x`` or ``p`` order.
+
+Two spellings are accepted, for parameters and seeds alike:
+
+* a sequence of N dicts, each what ``reset_parameters`` / ``reset_initial_seed``
+  takes (missing labels are zero, as there);
+* a dict of arrays with a leading batch axis N: ``{"target": array (N, 3)}``,
+  ``{"kuka/q": array (N, 7)}``, ``{"R": array (N, 3, 3)}``.
+
+Every key, shape and value is checked as the reset methods check them, with
+the entry's index in the message.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from ..exceptions import ShapeError
+
+Batch = Union[Sequence[Mapping[str, object]], Mapping[str, object]]
+
+
+def batch_size(params: Batch) -> int:
+    """N of a batch in either spelling."""
+    if isinstance(params, Mapping):
+        sizes = {k: len(np.asarray(v)) for k, v in params.items()}
+        if not sizes:
+            raise ValueError("an empty dict of arrays has no batch size; give at least one label")
+        n = set(sizes.values())
+        if len(n) != 1:
+            raise ShapeError(f"the arrays of a batch must share their leading axis N; got {sizes}")
+        return n.pop()
+    return len(params)
+
+
+def stack(solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarray:
+    """``n × size`` rows of stacked ``p`` (``parameters``) or ``x`` for ``values`` (``None``: the
+    solver's current values on every row)."""
+    size = solver.opt.np if parameters else solver.opt.nx
+    if values is None:
+        current = solver._p if parameters else solver._x0
+        return np.tile(current, (n, 1))
+    if not isinstance(values, Mapping):
+        if len(values) != n:
+            raise ShapeError(f"{'params' if parameters else 'seeds'}: {len(values)} entries for a batch of {n}")
+        out = np.zeros((n, size))
+        for i, entry in enumerate(values):
+            try:
+                solver._write_dict(out[i], entry, parameters)
+            except (KeyError, ValueError, TypeError) as e:
+                raise type(e)(f"entry {i}: {e}") from None
+        return out
+    if batch_size(values) != n:
+        raise ShapeError(f"{'params' if parameters else 'seeds'}: {batch_size(values)} entries for a batch of {n}")
+    out = np.zeros((n, size))
+    for key, array in values.items():
+        a = np.asarray(array, dtype=float)
+        for i in range(n):  # the reset methods' checks, entry by entry (shapes, aliases, NaN rules)
+            try:
+                solver._write_dict(out[i], {key: a[i]}, parameters)
+            except (KeyError, ValueError, TypeError) as e:
+                raise type(e)(f"entry {i}: {e}") from None
+    return out

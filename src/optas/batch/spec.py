@@ -1,0 +1,78 @@
+"""A solver described, not pickled: what a batch worker needs to build the same solver once.
+
+A live backend (a CasADi plugin with its memory, an OSQP object, a compiled
+library loaded by path) does not travel between processes. A
+:class:`SolverSpec` does: the built problem (which pickles, see
+:meth:`optas.optimization.Optimization.__reduce__`), the solver class, and the
+arguments its constructor and ``setup`` were given. A worker keeps the solvers
+it built by the spec's digest (:func:`worker_solver`), so it builds each once
+and reuses it for every chunk; compiled code comes from the worker's own disk
+cache (keyed by problem hash and CPU).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from dataclasses import dataclass, field
+from typing import Dict, Tuple
+
+#: solvers built in this process, by spec digest (a worker keeps them warm between chunks)
+_BUILT: Dict[str, object] = {}
+#: how many solvers this process built, by digest (reported in a batch's stats)
+_BUILDS: Dict[str, int] = {}
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """A solver class, its problem and the arguments to make and set it up again.
+
+    Attributes:
+        cls: the solver class (``optas.CasADiSolver``, ...).
+        problem: the built problem.
+        init: keyword arguments of the constructor (``error_on_fail``, ``feasibility_tol``).
+        setup_args, setup_kwargs: the arguments ``setup`` was called with.
+    """
+
+    cls: type
+    problem: object
+    init: Dict = field(default_factory=dict)
+    setup_args: Tuple = ()
+    setup_kwargs: Dict = field(default_factory=dict)
+
+    def build(self):
+        """A new solver from this spec, set up (never raising on a failed solve: a batch reports per entry)."""
+        solver = self.cls(self.problem, **self.init)
+        solver.setup(*self.setup_args, **self.setup_kwargs)
+        solver.error_on_fail = False
+        return solver
+
+    def to_bytes(self) -> bytes:
+        """The spec pickled (the problem's CasADi expressions in one shared context)."""
+        return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def digest_of(data: bytes) -> str:
+    """A short hex digest naming a pickled spec."""
+    return hashlib.sha256(data).hexdigest()[:20]
+
+
+def worker_solver(data: bytes, digest: str):
+    """The solver of pickled spec ``data`` in this process: built on first use, then reused.
+
+    Returns ``(solver, built_now)``.
+    """
+    solver = _BUILT.get(digest)
+    if solver is not None:
+        return solver, False
+    spec: SolverSpec = pickle.loads(data)
+    solver = spec.build()
+    _BUILT[digest] = solver
+    _BUILDS[digest] = _BUILDS.get(digest, 0) + 1
+    return solver, True
+
+
+def worker_id() -> str:
+    """This worker process, as batch stats name it (host and pid)."""
+    return f"{os.uname().nodename}:{os.getpid()}"

@@ -1,0 +1,189 @@
+"""A pose-IK data set on every core: many targets, multi-start, throughput per engine beside TracIK.
+
+The KUKA LWR's end effector to N random reachable poses (forward kinematics
+of random joint positions within the limits): cost ``100‖p − p*‖² +
+10‖R − R*‖²_F``, joint limits, sqpmethod over qrqp with eigen-reflect
+convexification on the fast path, every entry started from the middle of the
+joint ranges. A cost-only IK can stop at a local minimum on a joint limit, so
+an entry counts as solved only when its pose is reached (position within
+1e-5 m, rotation within 1e-4, the accuracy TracIK is asked for); such entries
+are restarted from fresh seeds (``multistart``). TracIK (``pip install
+pytracik``) solves the same targets, called directly (quaternions computed
+before the clock starts), from the same seed.
+
+    python -m optas.examples.ik_dataset [--quick] [--targets N] [--engines serial,threads,processes] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+import optas
+from optas.examples import _common as C
+
+NAME = "ik_dataset"
+#: reached: position error (m) and rotation error (‖R − R*‖_F) within these
+POS_TOL, ROT_TOL = 1e-5, 1e-4
+SQP_OPTIONS = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": 50}
+
+
+def pose_ik_problem(urdf: str, ee: str) -> Tuple[optas.RobotModel, "optas.optimization.Optimization"]:
+    """The pose IK: parameters ``p_target`` (3, m, world frame) and ``R_target`` (3×3)."""
+    robot = optas.RobotModel(urdf_filename=urdf)
+    name = robot.get_name()
+    b = optas.OptimizationBuilder(1, robots=robot)
+    q = b.get_model_state(name, 0)
+    pt, Rt = b.add_parameter("p_target", 3), b.add_parameter("R_target", 3, 3)
+    T = robot.get_global_link_transform(ee, q)
+    b.add_cost_term("pos", 100 * optas.sumsqr(T[:3, 3] - pt))
+    b.add_cost_term("rot", 10 * optas.sumsqr(T[:3, :3] - Rt))
+    b.enforce_model_limits(name)
+    return robot, b.build()
+
+
+def random_targets(robot: optas.RobotModel, ee: str, n: int, seed: int = 0) -> Dict[str, np.ndarray]:
+    """``{"p_target": n×3, "R_target": n×3×3}``: poses of ``ee`` at random joint positions within the limits."""
+    rng = np.random.default_rng(seed)
+    lo, up = (np.asarray(v, dtype=float).ravel() for v in (robot.lower_actuated_joint_limits,
+                                                           robot.upper_actuated_joint_limits))
+    fk = robot.get_global_link_transform_function(ee, n=n)
+    T = np.asarray(fk(rng.uniform(lo, up, (n, robot.ndof)).T)).reshape(n, 4, 4)  # one 4×4 per column of q
+    return {"p_target": T[:, :3, 3].copy(), "R_target": T[:, :3, :3].copy()}
+
+
+_FK: Dict[Tuple[str, str], object] = {}
+
+
+def pose_reached(x: np.ndarray, p: np.ndarray, urdf: str, ee: str) -> np.ndarray:
+    """For stacked answers ``x`` (n×7, the joint positions) and parameters ``p`` (n×12,
+    ``p_target`` then ``R_target`` column-major): True where the pose is reached."""
+    fk = _FK.get((urdf, ee))
+    if fk is None:
+        fk = _FK[(urdf, ee)] = optas.RobotModel(urdf_filename=urdf).get_global_link_transform_function(ee)
+    out = np.zeros(x.shape[0], dtype=bool)
+    for i in range(x.shape[0]):
+        T = np.asarray(fk(x[i]))
+        R_target = p[i, 3:12].reshape(3, 3, order="F")
+        out[i] = (np.linalg.norm(T[:3, 3] - p[i, :3]) <= POS_TOL) and (np.linalg.norm(T[:3, :3] - R_target) <= ROT_TOL)
+    return out
+
+
+def make_solver(opt) -> optas.CasADiSolver:
+    """sqpmethod over qrqp (eigen-reflect), the control-loop fast path with compiled derivatives."""
+    return optas.CasADiSolver(opt).setup("sqpmethod", SQP_OPTIONS, fast=True, compile=True)
+
+
+def tracik_on(urdf: str, base: str, ee: str, targets: Dict[str, np.ndarray], seed_q: np.ndarray,
+              limits: Tuple[np.ndarray, np.ndarray]) -> Optional[Dict[str, np.ndarray]]:
+    """TracIK on the same targets from ``seed_q`` (``None`` without pytracik): time and joints per target."""
+    try:
+        import trac_ik
+        from trac_ik.trac_ik import pytracik, quaternion_from_matrix
+    except ImportError:
+        print("note: pytracik is not installed (pip install pytracik); TracIK skipped", file=sys.stderr)
+        return None
+    ik = trac_ik.TracIK(base_link_name=base, tip_link_name=ee, urdf_path=urdf)
+    ik.joint_limits = limits
+    handle = ik._ik_solver
+    quats = [quaternion_from_matrix(R) for R in targets["R_target"]]  # before the clock: w, x, y, z
+    n = len(quats)
+    q = np.empty((n, seed_q.size))
+    ok = np.zeros(n, dtype=bool)
+    start = time.perf_counter()
+    for i, ((w, qx, qy, qz), p) in enumerate(zip(quats, targets["p_target"])):
+        r = pytracik.ik(handle, seed_q, p[0], p[1], p[2], qx, qy, qz, w)
+        ok[i] = r[0] >= 0
+        q[i] = r[1:] if ok[i] else seed_q
+    return {"wall_s": time.perf_counter() - start, "q": q, "found": ok}
+
+
+def errors(robot: optas.RobotModel, ee: str, Q: np.ndarray, targets: Dict[str, np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
+    """Position (m) and rotation (‖R − R*‖_F) errors of joint positions ``Q`` (n×7)."""
+    fk = robot.get_global_link_transform_function(ee, n=Q.shape[0])
+    T = np.asarray(fk(Q.T)).reshape(Q.shape[0], 4, 4)
+    pos = np.linalg.norm(T[:, :3, 3] - targets["p_target"], axis=1)
+    rot = np.linalg.norm(T[:, :3, :3] - targets["R_target"], axis=(1, 2))
+    return pos, rot
+
+
+def run(quick: bool = False, out: Optional[str] = None, gui: bool = False, targets: Optional[int] = None,
+        engines: Sequence[str] = ("serial", "threads", "processes"), multistart: int = 3) -> dict:
+    """Build the data set with each engine; print the table; plot success and errors; return the metrics."""
+    urdf, ee = C.kuka_lwr()
+    n = targets or (400 if quick else 10_000)
+    robot, opt = pose_ik_problem(urdf, ee)
+    solver = make_solver(opt)
+    name = robot.get_name()
+    data = random_targets(robot, ee, n, seed=1)
+    lo, up = (np.asarray(v, dtype=float).ravel() for v in (robot.lower_actuated_joint_limits,
+                                                           robot.upper_actuated_joint_limits))
+    seed_q = 0.5 * (lo + up)
+    seeds = {f"{name}/q": np.tile(seed_q, (n, 1))}
+    accept = functools.partial(pose_reached, urdf=urdf, ee=ee)
+    rows: List[Tuple[str, float, float, int]] = []
+    results = {}
+    for engine in engines:
+        r = solver.solve_batch(data, seeds, engine=engine, multistart=multistart, accept=accept, progress=not quick)
+        results[engine] = r
+        rows.append((f"optas {engine} ({r.stats['workers']} workers)", r.stats["solves_per_s"],
+                     100 * r.solved_fraction, r.stats["restarts"]))
+    ref = tracik_on(urdf, robot.get_root_link(), ee, data, seed_q, (lo, up))
+    tracik_errors = None
+    if ref is not None:
+        tracik_errors = errors(robot, ee, ref["q"], data)
+        reached = ref["found"] & (tracik_errors[0] <= POS_TOL) & (tracik_errors[1] <= ROT_TOL)
+        rows.append(("TracIK, one core (direct call)", n / ref["wall_s"], 100 * reached.mean(), 0))
+    print(f"\npose-IK data set: {n} targets, KUKA LWR, reached = position ≤ {POS_TOL:g} m and rotation ≤ {ROT_TOL:g}")
+    print(f"{'solver':42s} {'targets/s':>10s} {'reached %':>10s} {'restarts':>9s}")
+    for label, rate, pct, restarts in rows:
+        print(f"{label:42s} {rate:10.0f} {pct:10.2f} {restarts:9d}")
+
+    outdir = C.output_dir(NAME, out)
+    plt = C.pyplot(gui)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].bar([r[0].replace(" (", "\n(") for r in rows], [r[2] for r in rows], color="tab:blue")
+    ax[0].set(ylabel="targets reached [%]", ylim=(min(90.0, min(r[2] for r in rows) - 1), 100.5),
+              title="success per engine")
+    ax[0].tick_params(axis="x", labelsize=7)
+    best = max(results.values(), key=lambda r: r.solved_fraction)
+    pos, rot = errors(robot, ee, best.stack(f"{name}/q"), data)
+    bins = np.logspace(-12, 0, 49)
+    ax[1].hist(np.clip(pos, 1e-12, 1), bins=bins, alpha=0.6, label="optas: position [m]")
+    ax[1].hist(np.clip(rot, 1e-12, 1), bins=bins, alpha=0.6, label="optas: rotation ‖R − R*‖")
+    if tracik_errors is not None:
+        ax[1].hist(np.clip(tracik_errors[0], 1e-12, 1), bins=bins, histtype="step", color="k", label="TracIK: position")
+    ax[1].axvline(POS_TOL, color="r", ls=":", label="reached below")
+    ax[1].set(xscale="log", xlabel="error", ylabel="targets", title="pose errors")
+    ax[1].legend(fontsize=7)
+    files = [C.save(fig, outdir / "ik_dataset.png", gui)]
+    np.savez(outdir / "ik_dataset.npz", q=best.stack(f"{name}/q"), reached=best.success, **data)
+    files.append(str(outdir / "ik_dataset.npz"))
+    return {"targets": n, "rows": rows, "reached": {e: r.solved_fraction for e, r in results.items()},
+            "answers_identical": all(np.array_equal(r.x, results[engines[0]].x) for r in results.values()),
+            "files": files}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run from the command line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="400 targets")
+    parser.add_argument("--targets", type=int, default=None, help="number of targets (default 10000)")
+    parser.add_argument("--engines", default="serial,threads,processes",
+                        help="comma-separated: serial, threads, processes, ray, dask")
+    parser.add_argument("--multistart", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--gui", action="store_true")
+    args = parser.parse_args(argv)
+    m = run(args.quick, args.out, args.gui, args.targets, args.engines.split(","), args.multistart)
+    print("\n".join(f"wrote {f}" for f in m["files"]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
