@@ -1,7 +1,7 @@
 """Build-time scaling of a long-horizon KUKA LWR plan: time and peak memory vs T.
 
-The problem (7-DoF arm, ``../shared/robots/kuka_lwr.urdf`` beside the project
-root, overridable with ``OPTAS_BENCH_URDF``), for a horizon of ``T`` steps:
+The problem (7-DoF arm, the KUKA LWR 4 optas ships, ``optas.robots.path("kuka_lwr")``,
+overridable with ``OPTAS_BENCH_URDF``), for a horizon of ``T`` steps:
 
     min  Σ_t ‖p_ee(q_t) − pg_t‖² + w ‖dq‖²
     s.t. q_0 = qc, Euler integration q_{t+1} = q_t + dt·dq_t,
@@ -34,7 +34,18 @@ import time
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-KUKA_URDF = Path(os.environ.get("OPTAS_BENCH_URDF", PROJECT_ROOT.parent / "shared" / "robots" / "kuka_lwr.urdf"))
+
+
+def kuka_urdf() -> Path:
+    """``$OPTAS_BENCH_URDF``, or the KUKA LWR 4 optas ships (``optas.robots``)."""
+    if os.environ.get("OPTAS_BENCH_URDF"):
+        return Path(os.environ["OPTAS_BENCH_URDF"])
+    sys.path.insert(0, str(PROJECT_ROOT / "src"))
+    from optas.robots import path
+
+    return Path(path("kuka_lwr"))
+
+
 EE_LINK = "end_effector_ball"
 
 
@@ -49,7 +60,7 @@ def build_once(T: int, dt: float = 0.05) -> dict:
 
     rss_import = _maxrss_mb()
     t0 = time.perf_counter()
-    robot = optas.RobotModel(urdf_filename=str(KUKA_URDF), time_derivs=[0, 1], name="kuka")
+    robot = optas.RobotModel(urdf_filename=str(kuka_urdf()), time_derivs=[0, 1], name="kuka")
     t1 = time.perf_counter()
     c1 = time.process_time()
     builder = optas.OptimizationBuilder(T=T, robots=[robot])
@@ -86,8 +97,8 @@ def main(argv=None) -> int:
     if args.one is not None:
         print(json.dumps(build_once(args.one)))
         return 0
-    if not KUKA_URDF.is_file():
-        raise FileNotFoundError(f"robot description not found: {KUKA_URDF} (set OPTAS_BENCH_URDF)")
+    if not kuka_urdf().is_file():
+        raise FileNotFoundError(f"robot description not found: {kuka_urdf()} (set OPTAS_BENCH_URDF)")
     rows = []
     print(f"{'T':>5} {'nx':>6} {'ng':>6} {'model s':>8} {'terms s':>8} {'build() s':>9} {'build s':>8} {'cpu s':>7} {'peak MiB':>9}")
     for T in args.T:

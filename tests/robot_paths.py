@@ -1,4 +1,4 @@
-"""Test robots (pip packages pybullet_data, example-robot-data, and ../shared) and a Pinocchio adapter.
+"""Test robots (optas.robots, pip packages pybullet_data and example-robot-data) and a Pinocchio adapter.
 
 Paths are found through the installed packages, never hard-coded, so the tests
 run from any checkout. A missing description fails loudly (no silent skips).
@@ -55,14 +55,16 @@ def example_robot(relative: str) -> str:
 
 
 def kuka_lwr() -> str:
-    """The paper's KUKA LWR description, kept in ``../shared/robots`` next to the project."""
-    path = PROJECT_ROOT / ".." / "shared" / "robots" / "kuka_lwr.urdf"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"the KUKA LWR test description is missing: expected {path.resolve()} "
-            "(../shared/robots/kuka_lwr.urdf relative to the project root)"
-        )
-    return str(path)
+    """The paper's KUKA LWR 4, as optas ships it (``optas.robots.path("kuka_lwr")``)."""
+    import optas.robots
+
+    return optas.robots.path("kuka_lwr")
+
+
+#: A copy of the description published with the paper, beside the project root (``../shared``) on the
+#: machines it was developed on. Only tests that compare the shipped description with it read it; they
+#: skip where it is absent (a clone on its own).
+KUKA_LWR_REFERENCE = PROJECT_ROOT / ".." / "shared" / "robots" / "kuka_lwr.urdf"
 
 
 # Robots used by the model tests: (id, path getter)

@@ -27,14 +27,21 @@ import time
 import traceback
 from pathlib import Path
 
-# The project root is two levels above this file (benchmarks/cases/_common.py);
-# the paper's KUKA LWR description lives in ../shared/robots/ beside the root.
+# The project root is two levels above this file (benchmarks/cases/_common.py).
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
-KUKA_URDF = Path(
-    os.environ.get(
-        "OPTAS_BENCH_URDF", PROJECT_ROOT.parent / "shared" / "robots" / "kuka_lwr.urdf"
-    )
-)
+
+
+def _shipped_kuka() -> Path:
+    """The KUKA LWR 4 optas ships: from ``optas.robots``, or (under the published package, which
+    has no ``optas.robots``) the same file in this checkout."""
+    try:
+        from optas.robots import path
+    except ImportError:
+        return PROJECT_ROOT / "src" / "optas" / "robots" / "kuka_lwr.urdf"
+    return Path(path("kuka_lwr"))
+
+
+KUKA_URDF = Path(os.environ.get("OPTAS_BENCH_URDF") or _shipped_kuka())
 KUKA_EE = "end_effector_ball"
 KUKA_BASE = "lwr_arm_0_link"
 KUKA_Q0_DEG = [0.0, 30.0, 0.0, -90.0, 0.0, -30.0, 0.0]

@@ -26,7 +26,7 @@ _LAZY = {
     "ScipyMinimizeSolver": ("solver", "ScipyMinimizeSolver"),
     "Visualizer": ("visualize", "Visualizer"),
 }
-_SUBMODULES = ("builder", "optimization", "solver", "visualize", "templates")
+_SUBMODULES = ("builder", "optimization", "solver", "visualize", "templates", "robots")
 
 
 def __getattr__(name):

@@ -1,4 +1,4 @@
-"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT.urdf``, ``optas view ROBOT.urdf``."""
+"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT``, ``optas view ROBOT.urdf``."""
 
 from __future__ import annotations
 
@@ -7,10 +7,27 @@ import sys
 from typing import Callable, Dict, List, Optional, Tuple
 
 
-def _info(path: str) -> int:
+def _robot_file(robot: str) -> str:
+    """``robot`` itself when it is a file, else the path of the shipped robot of that name (``optas.robots``)."""
+    import os
+
+    if os.path.exists(robot) or robot.endswith((".urdf", ".xacro", ".xml")):
+        return robot  # RobotModel names a missing file in its error
+    from .robots import path
+
+    return path(robot)
+
+
+def _info(robot_or_path: str) -> int:
+    from .exceptions import UnknownRobotError
     from .models import RobotModel
 
-    robot = RobotModel(urdf_filename=path)
+    try:
+        path = _robot_file(robot_or_path)
+    except UnknownRobotError as e:
+        print(f"optas info: {e}", file=sys.stderr)
+        return 2
+    robot = RobotModel(urdf_filename=path) if not path.endswith(".xacro") else RobotModel(xacro_filename=path)
     tree = robot._tree
     print(f"robot {robot.get_name()!r} from {path}")
     print(f"degrees of freedom: {robot.ndof}")
@@ -35,22 +52,20 @@ def _info(path: str) -> int:
 
 
 def _kinematics_demo() -> int:
-    import os
     import time
 
     import numpy as np
-    import pybullet_data
 
     from .models import RobotModel
+    from .robots import path
 
-    urdf = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
     t0 = time.perf_counter()
-    robot = RobotModel(urdf_filename=urdf)
-    ee = robot.link_names[-1]
+    robot = RobotModel(urdf_filename=path("kuka_lwr"))
+    ee = "end_effector_ball"
     pos = robot.get_global_link_position_function(ee)
     jac = robot.get_global_link_geometric_jacobian_function(ee)
     q = np.deg2rad([0, 30, 0, -90, 0, -30, 0])
-    print(f"KUKA iiwa: {robot.ndof} DoF, built in {1e3 * (time.perf_counter() - t0):.1f} ms")
+    print(f"KUKA LWR 4: {robot.ndof} DoF, built in {1e3 * (time.perf_counter() - t0):.1f} ms")
     print(f"end-effector {ee!r} at q = {np.round(q, 3).tolist()}: {np.round(pos(q).full().flatten(), 4).tolist()} m")
     print(f"geometric Jacobian:\n{np.round(jac(q).full(), 3)}")
     return 0
@@ -69,7 +84,7 @@ def _demos() -> Dict[str, Tuple[str, Callable[[List[str]], int]]]:
     from .examples import EXAMPLES
 
     demos = {name: (text, _example_demo(name)) for name, text in EXAMPLES.items()}
-    demos["kinematics"] = ("forward kinematics and Jacobian of the KUKA iiwa", lambda argv: _kinematics_demo())
+    demos["kinematics"] = ("forward kinematics and Jacobian of the KUKA LWR 4", lambda argv: _kinematics_demo())
     return demos
 
 
@@ -92,8 +107,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                       help="an example (default: the paper's experiment 2, figure-of-eight tracking); "
                            "further flags such as --quick, --out DIR, --gui go to the example")
     demo.add_argument("--list", action="store_true", help="list the demos")
-    info = sub.add_parser("info", help="describe a robot (URDF file)")
-    info.add_argument("urdf")
+    info = sub.add_parser("info", help="describe a robot (URDF/xacro file, or a shipped robot's name)")
+    from .robots import names as shipped
+
+    info.add_argument("urdf", metavar="ROBOT", help=f"a URDF or xacro file, or one of {', '.join(shipped())}")
     from .visualize.cli import add_view_arguments  # light: no VTK/viser until the view runs
 
     add_view_arguments(sub.add_parser("view", help="serve a 3-D browser view of a robot and a plan"))

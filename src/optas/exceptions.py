@@ -51,3 +51,7 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
         f"unknown {kind} {name!r}; closest valid names: {closest_names(name, candidates)}"
         f" ({len(candidates)} {kind}s in all)"
     )
+
+
+class UnknownRobotError(UnknownNameError):
+    """A robot name that is not among the descriptions optas ships (:mod:`optas.robots`)."""

@@ -18,29 +18,21 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-#: The project checkout (``src/optas/examples/_common.py`` → three levels up).
-PROJECT_ROOT = Path(__file__).resolve().parents[3]
-
 KUKA_Q0_DEG = [0.0, 30.0, 0.0, -90.0, 0.0, -30.0, 0.0]
 
 
 def kuka_lwr() -> Tuple[str, str]:
-    """``(urdf path, end-effector link)`` of the paper's KUKA LWR.
+    """``(urdf path, end-effector link)`` of the paper's KUKA LWR 4, as optas ships it.
 
-    Looks at ``$OPTAS_KUKA_URDF``, then ``../shared/robots/kuka_lwr.urdf`` beside
-    the project root. Where neither exists (a fresh clone elsewhere) it falls
-    back to pybullet_data's KUKA iiwa, a 7-DoF arm of the same layout, and says so.
+    ``$OPTAS_KUKA_URDF`` (and ``$OPTAS_KUKA_EE``, default ``end_effector_ball``)
+    runs the examples on another description instead.
     """
     env = os.environ.get("OPTAS_KUKA_URDF")
     if env:
         return env, os.environ.get("OPTAS_KUKA_EE", "end_effector_ball")
-    path = PROJECT_ROOT.parent / "shared" / "robots" / "kuka_lwr.urdf"
-    if path.is_file():
-        return str(path), "end_effector_ball"
-    import pybullet_data
+    from optas.robots import path
 
-    print(f"note: {path} not found; using pybullet_data's KUKA iiwa instead", file=sys.stderr)
-    return os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"), "lbr_iiwa_link_7"
+    return path("kuka_lwr"), "end_effector_ball"
 
 
 def parse_args(argv: Optional[Sequence[str]], description: str) -> argparse.Namespace:
