@@ -94,7 +94,7 @@ def test_model_labels():
     assert robot.state_optimized_name(0) == "kuka/q/x"
     assert robot.state_parameter_name(1) == "kuka/dq/p"
     assert robot.get_urdf().name == "lbr_iiwa"
-    assert robot.get_urdf_dirname().endswith("kuka_iiwa")
+    assert robot.get_urdf_dirname().name == "kuka_iiwa"  # a pathlib.Path, as published
 
 
 def test_param_joints_split():
@@ -269,7 +269,7 @@ def test_xacro_file(tmp_path):
 """)
     robot = optas.RobotModel(xacro_filename=str(xacro_file))
     assert robot.actuated_joint_names == ["joint_1", "joint_2"]
-    assert robot.get_urdf_dirname() == str(tmp_path)
+    assert robot.get_urdf_dirname() == tmp_path
     q1, q2 = 0.3, -0.8
     # rotations about y: a point at +z by L swings to (L sin q, 0, L cos q)
     expected = [0.25 * np.sin(q1), 0.0, 0.25 + 0.25 * np.cos(q1)]

@@ -62,10 +62,13 @@ def test_insertion_order_and_duplicates(rng):
 def test_values_are_sx():
     c = SXContainer()
     c["a"] = cs.SX.sym("a", 2, 2)
-    c["b"] = cs.DM([1.0, 2.0])
+    c["b"] = cs.SX(cs.DM([1.0, 2.0]))
     c["c"] = 3.0
     assert all(isinstance(v, cs.SX) for v in c.values())
     assert c["b"].shape == (2, 1) and c["c"].shape == (1, 1)
+    # Other types are refused as published (tests/test_published_contract.py has the details).
+    with pytest.raises(TypeError):
+        c["d"] = cs.DM([1.0, 2.0])
 
 
 def test_vec_is_column_major_in_insertion_order(rng):
@@ -79,15 +82,16 @@ def test_vec_is_column_major_in_insertion_order(rng):
         np.testing.assert_array_equal(eval_vec(c, values), expected)
         assert c.numel() == expected.size
         z = c.zero()
-        assert isinstance(z, cs.DM) and z.shape == (expected.size, 1)
-        np.testing.assert_array_equal(np.array(z).ravel(), np.zeros(expected.size))
+        assert list(z) == list(c) and all(isinstance(v, cs.DM) for v in z.values())
+        assert {k: v.shape for k, v in z.items()} == shapes
+        np.testing.assert_array_equal(np.array(c.dict2vec(z)).ravel(), np.zeros(expected.size))
 
 
 def test_empty_container():
     c = SXContainer()
     assert c.numel() == 0
     assert c.vec().shape[0] == 0
-    assert c.zero().shape[0] == 0
+    assert c.zero() == {}
     assert c.dict2vec({}).shape[0] == 0
     assert c.vec2dict([]) == {}
     assert c.discrete() == []

@@ -55,3 +55,11 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
 
 class UnknownRobotError(UnknownNameError):
     """A robot name that is not among the descriptions optas ships (:mod:`optas.robots`)."""
+
+
+class InputTypeError(OptasError, TypeError, AssertionError):
+    """An argument of a type the call does not take.
+
+    Also an ``AssertionError``, which is what the published package raises
+    there, so scripts that catch that keep working.
+    """

@@ -15,6 +15,9 @@ from typing import Any, Callable, Union
 
 import casadi as cs
 import numpy as np
+from casadi import cos, sin, vec  # noqa: F401  (exported, see __all__)
+
+from .exceptions import InputTypeError
 
 __all__ = [
     "cs",
@@ -38,6 +41,10 @@ __all__ = [
     "invt",
     "unit",
     "Quaternion",
+    # casadi's, which the published module's star import also gives
+    "sin",
+    "cos",
+    "vec",
 ]
 
 pi: float = np.pi
@@ -250,14 +257,14 @@ class Quaternion:
     def __init__(self, x: ArrayType, y: ArrayType, z: ArrayType, w: ArrayType):
         self._q = cs.vertcat(x, y, z, w)
 
-    def split(self) -> tuple:
-        """The four components ``(x, y, z, w)``."""
-        return self._q[0], self._q[1], self._q[2], self._q[3]
+    def split(self) -> list:
+        """The four components ``[x, y, z, w]`` (a list, as the published package returns)."""
+        return [self._q[0], self._q[1], self._q[2], self._q[3]]
 
     def __mul__(self, other: "Quaternion") -> "Quaternion":
         """``self * other``: the rotation ``R(other) @ R(self)`` (Hamilton ``other ⊗ self``)."""
         if not isinstance(other, Quaternion):
-            return NotImplemented
+            raise InputTypeError(f"a Quaternion multiplies only another Quaternion, not {type(other).__name__}")
         # Hamilton product other ⊗ self: rotation R(other) @ R(self).
         x0, y0, z0, w0 = other.split()
         x1, y1, z1, w1 = self.split()

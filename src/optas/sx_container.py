@@ -8,6 +8,8 @@ from typing import Dict, Iterable, List, Optional
 import casadi as cs
 import numpy as np
 
+from .exceptions import InputTypeError
+
 
 class SXContainer(OrderedDict):
     """Ordered ``label → SX`` mapping, stacked column-major in insertion order.
@@ -23,6 +25,17 @@ class SXContainer(OrderedDict):
         self.update(*args, **kwargs)
 
     def __setitem__(self, label: str, value) -> None:
+        """Add ``value`` (an ``SX``, or a Python/NumPy float) under a new ``label``.
+
+        Raises:
+            InputTypeError: ``value`` is of another type (also an ``AssertionError``, as published);
+                checked before the label.
+            KeyError: ``label`` is already held.
+        """
+        if not isinstance(value, (cs.SX, float)):
+            raise InputTypeError(f"value for {label!r} must be a casadi.SX or a float, not {type(value).__name__}"
+                                 + (" (convert it with casadi.SX(...))" if isinstance(value, (cs.DM, int, list, tuple,
+                                                                                             np.ndarray)) else ""))
         if label in self:
             raise KeyError(f"label {label!r} is already in use; labels must be unique")
         super().__setitem__(label, cs.SX(value) if not isinstance(value, cs.SX) else value)
@@ -47,7 +60,9 @@ class SXContainer(OrderedDict):
                 self[label] = value
 
     def __add__(self, other: "SXContainer") -> "SXContainer":
-        """Union of two containers (labels must not overlap, else ``KeyError``)."""
+        """Union of two containers (labels must not overlap, else ``KeyError``; ``InputTypeError`` for a non-container)."""
+        if not isinstance(other, SXContainer):
+            raise InputTypeError(f"an SXContainer adds only another SXContainer, not {type(other).__name__}")
         out = SXContainer()
         out += self
         out += other
@@ -121,9 +136,9 @@ class SXContainer(OrderedDict):
         """Number of scalars held."""
         return sum(v.numel() for v in self.values())
 
-    def zero(self) -> cs.DM:
-        """A zero column of length :meth:`numel`."""
-        return cs.DM.zeros(self.numel())
+    def zero(self) -> Dict[str, cs.DM]:
+        """``label → zero DM`` of that label's m×n shape, in insertion order (as published)."""
+        return {label: cs.DM.zeros(*value.shape) for label, value in self.items()}
 
     def vec2dict(self, vec) -> Dict[str, cs.DM]:
         """Split a stacked vector back into ``label → DM`` (each reshaped to its m×n, column-major).

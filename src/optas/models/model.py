@@ -34,7 +34,8 @@ class Model:
         self.dim = int(dim)
         self.time_derivs = _as_time_derivs(time_derivs)
         self.symbol = symbol
-        self.dlim = {int(d): tuple(lim) for d, lim in (dlim or {}).items()}
+        # Kept as given (lists stay lists), as the published package keeps them; see get_limits.
+        self.dlim = {int(d): _limit_pair(d, lim, name) for d, lim in (dlim or {}).items()}
         self.T = T
 
     def get_name(self) -> str:
@@ -61,26 +62,41 @@ class Model:
             )
 
     def get_limits(self, time_deriv: int):
-        """``(lower, upper)`` limits (``dim``×1 DM) of the state of order ``time_deriv``."""
+        """``dlim[time_deriv]``: the ``(lower, upper)`` limits of order ``time_deriv`` as given to the model.
+
+        Each side is a scalar (all ``dim`` entries) or a ``dim`` vector, in the
+        model's units (per second per order).
+        """
         if time_deriv not in self.dlim:
             raise ValueError(
                 f"model {self.name!r} has no limits for time derivative {time_deriv}; "
                 f"limits are given for orders {sorted(self.dlim)}"
             )
-        lo, up = self.dlim[time_deriv]
-        return _broadcast(lo, self.dim, "lower"), _broadcast(up, self.dim, "upper")
+        return self.dlim[time_deriv]
 
     def in_limit(self, x, time_deriv: int):
-        """True (elementwise over all of ``x``) when ``x`` lies within the limits."""
+        """``DM(1)`` when every entry of ``x`` (``dim``×n) lies within the limits of order ``time_deriv``, else ``DM(0)``.
+
+        Symbolic ``x`` gives the symbolic test.
+        """
         lo, up = self.get_limits(time_deriv)
+        lo, up = _broadcast(lo, self.dim, "lower"), _broadcast(up, self.dim, "upper")
         x = cs.horzcat(x)
         if x.shape[0] != self.dim:
             raise ShapeError(f"in_limit: expected {self.dim} rows for model {self.name!r}, got {x.shape}")
-        ok = cs.logic_and(cs.logic_all(cs.repmat(lo, 1, x.shape[1]) <= x),
-                          cs.logic_all(x <= cs.repmat(up, 1, x.shape[1])))
-        if isinstance(ok, cs.DM):
-            return bool(ok)
-        return ok
+        return cs.logic_and(cs.logic_all(cs.repmat(lo, 1, x.shape[1]) <= x),
+                            cs.logic_all(x <= cs.repmat(up, 1, x.shape[1])))
+
+
+def _limit_pair(time_deriv, lim, name: str):
+    """``lim`` itself when it is a ``(lower, upper)`` pair."""
+    try:
+        n = len(lim)
+    except TypeError:
+        n = None
+    if n != 2:
+        raise ShapeError(f"model {name!r}: dlim[{time_deriv}] must be a pair (lower, upper), got {lim!r}")
+    return lim
 
 
 def _broadcast(value, dim: int, what: str) -> cs.DM:

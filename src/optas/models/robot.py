@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import os
+import pathlib
 import warnings
 from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -114,9 +115,9 @@ class RobotModel(Model):
         """The ``urdf_parser_py.urdf.Robot`` (including frames added in code)."""
         return self._urdf
 
-    def get_urdf_dirname(self) -> Optional[str]:
-        """Directory of the URDF/xacro file, or ``None`` for a string."""
-        return self._urdf_dirname
+    def get_urdf_dirname(self) -> Optional[pathlib.Path]:
+        """Directory of the URDF/xacro file (absolute, a ``pathlib.Path`` as published), or ``None`` for a string."""
+        return None if self._urdf_dirname is None else pathlib.Path(self._urdf_dirname)
 
     @property
     def joint_names(self) -> List[str]:
@@ -341,9 +342,9 @@ class RobotModel(Model):
             f"x={xlim}, y={ylim}, z={zlim} (frame {base!r}) after {max_tries} tries; is the box reachable?"
         )
 
-    def get_random_pose_in_global_link(self, link: str) -> cs.DM:
-        """World transform (4×4) of ``link`` at random joint positions."""
-        return self.get_global_link_transform(link, self.get_random_joint_positions())
+    def get_random_pose_in_global_link(self, link_name: str) -> cs.DM:
+        """World transform (4×4) of the link ``link_name`` at random joint positions."""
+        return self.get_global_link_transform(link_name, self.get_random_joint_positions())
 
     # ----------------------------------------------------------------- kinematics
 
