@@ -206,21 +206,25 @@ def test_equalities_stay_equalities_in_every_form():
     p = b.add_parameter("p", 3)
     b.add_equality_constraint("lin", x[0] + x[1], p[0])
     b.add_equality_constraint("nl", x[2] ** 2 + x[0], p[1:3])  # 2 rows against a 2-vector
-    b.add_equality_constraint("red", x, p, reduce_constraint=True)
+    b.add_equality_constraint("red", optas.sin(x), p, reduce_constraint=True)  # nonlinear: one row ‖·‖² = 0
+    b.add_equality_constraint("red_lin", x, p, reduce_constraint=True)  # linear: stays x == p (bounds)
     b.add_cost_term("c", optas.sumsqr(x))
     opt = b.build()
     assert opt.ng == 1 + 2 + 1
     assert opt.is_equality_row.all()
     pv = RNG.normal(size=3)
-    _, _, lbg, ubg = _f(opt.bounds_function(), pv)
+    lbx, ubx, lbg, ubg = _f(opt.bounds_function(), pv)
     np.testing.assert_array_equal(lbg, ubg)
     np.testing.assert_allclose(lbg.ravel(), [pv[0], pv[1], pv[2], 0.0])
+    np.testing.assert_array_equal(lbx.ravel(), pv)
+    np.testing.assert_array_equal(ubx.ravel(), pv)
     # the published containers: equalities as g − b = 0, one row each
-    assert opt.lin_eq_constraints["lin"].numel() == 1
+    assert opt.lin_eq_constraints["lin"].numel() == 1 and opt.lin_eq_constraints["red_lin"].numel() == 3
     assert opt.eq_constraints["nl"].numel() == 2 and opt.eq_constraints["red"].numel() == 1
     assert not opt.lin_ineq_constraints and not opt.ineq_constraints
     xv = RNG.normal(size=3)
-    np.testing.assert_allclose(_eval(opt, opt.eq_constraints["red"], xv, pv), np.sum((xv - pv) ** 2))
+    np.testing.assert_allclose(_eval(opt, opt.eq_constraints["red"], xv, pv), np.sum((np.sin(xv) - pv) ** 2))
+    np.testing.assert_allclose(_eval(opt, opt.lin_eq_constraints["red_lin"], xv, pv).ravel(), xv - pv)
 
 
 def test_published_inequality_layout_is_geq_zero():

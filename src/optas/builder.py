@@ -369,9 +369,26 @@ class OptimizationBuilder:
         With ``reduce_constraint`` the block becomes the single row
         ``‖lhs − rhs‖² == 0`` (nonlinear). Solvers receive equalities as rows
         with equal lower and upper bounds.
+
+        A squared norm of something linear set to zero is stated as that
+        linear thing set to zero, which has the same solutions: ``‖e‖² == 0``
+        with ``e`` linear in the decision variables (one side a sum of squares
+        of linear terms, such as ``optas.sumsqr(goal − x_T)``, the other side
+        0, in either order) becomes the rows ``e == 0``, and with
+        ``reduce_constraint`` a linear ``lhs − rhs`` stays the rows ``lhs −
+        rhs == 0``. The squared form has a zero gradient wherever it holds,
+        which solvers cannot work with (bonmin fails on the published
+        package's mixed-integer planner written that way); the linear rows
+        are what a solver handles best, and keep a QP a QP. Rows that each fix
+        one variable (``goal − x_T``) are stated as ``x_T == goal``, exactly as
+        if written that way (variable bounds, for the solvers that take them).
         """
         lhs, rhs, lx, rx = self._sides(name, lhs, rhs)
-        if reduce_constraint:
+        rows = _zero_norm_as_linear_rows(lhs, rhs, lx + rx, reduce_constraint)
+        if rows is not None:
+            g, b = _as_variable_values(rows, lx + rx)
+            self._add_constraint(name, g, b, b, True, lx + rx)
+        elif reduce_constraint:
             self._add_constraint(name, cs.sumsqr(lhs - rhs), 0.0, 0.0, True, lx + rx)
         elif lx and not rx:
             self._add_constraint(name, lhs, rhs, rhs, True, lx)
@@ -603,3 +620,96 @@ def _square_of_linear(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX]):
     if not cs.is_linear(e, cs.vertcat(*unique)):
         return None
     return e, cs.SX(cs.DM(np.sqrt(c)))
+
+
+def _zero_norm_as_linear_rows(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX], reduce_constraint: bool):
+    """Linear rows ``e`` with ``lhs == rhs`` ⇔ ``e == 0`` (``reduce_constraint``: ``‖lhs − rhs‖² == 0`` ⇔ ``e == 0``), or ``None``.
+
+    ``e`` is ``lhs − rhs`` itself when that is linear and the block is
+    reduced; otherwise, when one side is 0 and every entry of the other is a
+    sum of squares of terms linear in ``xs`` (weights of one sign), ``e``
+    stacks those terms.
+    """
+    if not xs:
+        return None
+    unique = cs.vertcat(*{x.element_hash(): x for x in xs}.values())
+    if reduce_constraint:
+        d = lhs - rhs
+        if cs.is_linear(cs.vec(d), unique):
+            return cs.vec(d)
+    if rhs.is_zero():
+        side = lhs
+    elif lhs.is_zero():
+        side = rhs
+    else:
+        return None
+    terms = []
+    for entry in cs.vertsplit(cs.vec(side)):
+        entry_terms = _squared_terms(entry)
+        if entry_terms is None:
+            return None
+        terms += entry_terms
+    if not terms:
+        return None
+    e = cs.vertcat(*terms)
+    return e if cs.is_linear(e, unique) else None
+
+
+def _squared_terms(s: cs.SX) -> Optional[List[cs.SX]]:
+    """``[e_1, …, e_k]`` when the scalar ``s`` is ``Σ w_i e_i²`` with constant weights ``w_i`` all of one sign, else ``None``.
+
+    Walks the expression with an explicit stack (a long sum is a deep tree).
+    """
+    terms: List[cs.SX] = []
+    signs = set()
+    stack = [(s, 1.0)]
+    while stack:
+        node, w = stack.pop()
+        if node.is_constant():
+            if float(cs.evalf(node)) != 0.0:
+                return None  # Σ w e² + c == 0 is a sphere (or nothing), not e == 0
+        elif node.is_op(cs.OP_ADD):  # right operand pushed first, so terms come out left to right
+            stack += [(node.dep(1), w), (node.dep(0), w)]
+        elif node.is_op(cs.OP_SUB):
+            stack += [(node.dep(1), -w), (node.dep(0), w)]
+        elif node.is_op(cs.OP_NEG):
+            stack.append((node.dep(0), -w))
+        elif node.is_op(cs.OP_TWICE):
+            stack.append((node.dep(0), 2.0 * w))
+        elif node.is_op(cs.OP_SQ):
+            terms.append(node.dep(0))
+            signs.add(w > 0)
+        elif node.is_op(cs.OP_MUL):
+            a, b = node.dep(0), node.dep(1)
+            if cs.is_equal(a, b, 2):
+                terms.append(a)
+                signs.add(w > 0)
+            elif a.is_constant():
+                stack.append((b, w * float(cs.evalf(a))))
+            elif b.is_constant():
+                stack.append((a, w * float(cs.evalf(b))))
+            else:
+                return None
+        elif node.is_op(cs.OP_DIV) and node.dep(1).is_constant() and float(cs.evalf(node.dep(1))) != 0.0:
+            stack.append((node.dep(0), w / float(cs.evalf(node.dep(1)))))
+        else:
+            return None
+        if w == 0.0:
+            return None
+    return terms if len(signs) == 1 else None
+
+
+def _as_variable_values(e: cs.SX, xs: List[cs.SX]) -> Tuple[cs.SX, cs.SX]:
+    """``(g, b)`` with ``e == 0`` ⇔ ``g == b``: ``g`` the variables and ``b`` their values when each
+    row of the linear ``e`` is ``a x_j + c`` (``a`` a nonzero constant, ``c`` free of decision
+    variables), else ``(e, 0)``."""
+    unique = cs.vertcat(*{x.element_hash(): x for x in xs}.values())
+    J = cs.jacobian(e, unique)
+    rows, cols = J.sparsity().get_triplet()
+    if len(rows) != e.numel() or sorted(rows) != list(range(e.numel())) or not J.is_constant():
+        return e, cs.SX(0.0)
+    col_of = dict(zip(rows, cols))
+    a = np.array([float(cs.evalf(J[i, col_of[i]])) for i in range(e.numel())])
+    offset = cs.substitute(e, unique, cs.SX.zeros(unique.shape))
+    g = cs.vertcat(*(unique[col_of[i]] for i in range(e.numel())))
+    return g, -offset / cs.SX(cs.DM(a))
