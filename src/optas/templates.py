@@ -413,7 +413,10 @@ class ROSController(ROSManager):
     """A controller: each call (``controller()``) resets, solves and publishes the target.
 
     Args:
-        rosapi, rosver, config_filename, record_solver_perf: as for :class:`ROSManager`.
+        rosapi: as for :class:`ROSManager`.
+        rosver: as for :class:`ROSManager`.
+        config_filename: as for :class:`ROSManager`.
+        record_solver_perf: as for :class:`ROSManager`.
         hz: the rate (Hz) the controller is meant to run at; available as :attr:`hz` and
             :attr:`dt` in :meth:`setup_solver`.
         urdf_string: the robot description (e.g. the ``robot_description`` parameter), or ``None``.

@@ -130,7 +130,9 @@ class Visualizer:
     Args:
         window_size: ``[width, height]`` in pixels.
         background_color: RGB in [0, 1].
-        camera_position, camera_focal_point, camera_view_up: camera in the world frame (m).
+        camera_position: where the camera is, world frame (m).
+        camera_focal_point: the point it looks at, world frame (m).
+        camera_view_up: its up direction, world frame.
         quit_after_delay: close an on-screen window after this many seconds.
         offscreen: render without a window; default: off screen when there is no display.
     """
