@@ -68,9 +68,14 @@ def _without_notice(img: np.ndarray) -> np.ndarray:
 
 
 def orange_pixels(img: np.ndarray) -> int:
-    """Pixels of the KUKA's URDF 'Orange' material (1.0, 0.42, 0.04), shaded."""
+    """Pixels of the KUKA's URDF 'Orange' material (1.0, 0.42, 0.04), shaded.
+
+    The viewer fades materials in: on a loaded machine Chromium's virtual time may end while
+    the orange is still pale (seen: RGB 240, 175, 130 on the way to 231, 129, 57), so the
+    test is on hue (red well above blue, green between them), not on saturation.
+    """
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    return int(((r > 150) & (g > 0.25 * r) & (g < 0.75 * r) & (b < 0.45 * g)).sum())
+    return int(((r > 150) & (r - b > 80) & (g > b) & (g < r - 40)).sum())
 
 
 def test_browser_view_shows_the_robot_and_plan(tmp_path):
