@@ -92,3 +92,15 @@ class InputLimitError(OptasError, ValueError):
 
 class NotAllowedError(OptasError, PermissionError):
     """A request for something its receiver's operator did not allow (e.g. a controller the ROS host may not load)."""
+
+
+class UnknownRobotError(UnknownNameError):
+    """A robot name that is not among the descriptions optas ships (:mod:`optas.robots`)."""
+
+
+class InputTypeError(OptasError, TypeError, AssertionError):
+    """An argument of a type the call does not take.
+
+    Also an ``AssertionError``, which is what the published package raises
+    there, so scripts that catch that keep working.
+    """
