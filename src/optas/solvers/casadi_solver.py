@@ -10,8 +10,8 @@ import numpy as np
 from ..exceptions import ProblemTypeError, SolverNotAvailableError
 from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
-from .casadi_options import (NO_ITERATE_WHEN_INFEASIBLE, STATUS_NAMES, named_status, native_stdout_silenced,
-                             plugin_options)
+from .casadi_options import (NO_ITERATE_WHEN_INFEASIBLE, STATUS_NAMES, merge_under, named_status,
+                             native_stdout_silenced, plugin_options)
 from .fast_path import _message
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
@@ -58,8 +58,10 @@ class CasADiSolver(Solver):
         """Create the backend.
 
         Args:
-            solver_name: an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a QP
-                plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
+            solver_name: ``"auto"`` (the fastest reliable configuration for this problem, chosen
+                by :mod:`optas.solvers.auto`: plugin, options, fast path and compiling; see
+                :attr:`picked`), an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a
+                QP plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
@@ -82,6 +84,13 @@ class CasADiSolver(Solver):
                 loop reports no iteration count (``-1``).
             feasibility_tol: the solver's :attr:`feasibility_tol` (default: as constructed, 1e-6).
         """
+        self.picked = None
+        if solver_name == "auto":
+            from .auto import choose
+
+            self.picked = choose(self.opt)
+            solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
+            solver_options = merge_under(self.picked.options, dict(solver_options or {}))
         if compile and not fast:
             raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         if feasibility_tol is not None:
@@ -125,6 +134,14 @@ class CasADiSolver(Solver):
         self.num_backend_builds += 1
         self._finish_setup(measures_violation=self._fast is None)
         return self
+
+    def __repr__(self) -> str:
+        if not self._is_setup:
+            return f"CasADiSolver({type(self.opt).__name__}, not set up)"
+        how = (", fast path" + (f", compiled ({self._fast.compiled})" if self._fast.compiled != "no" else "")
+               if self._fast is not None else "")
+        picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
+        return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
 
     def _require(self, kind: str, name: str) -> None:
         if not _available(kind, name):
