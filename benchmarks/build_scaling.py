@@ -100,7 +100,8 @@ def main(argv=None) -> int:
     if not kuka_urdf().is_file():
         raise FileNotFoundError(f"robot description not found: {kuka_urdf()} (set OPTAS_BENCH_URDF)")
     rows = []
-    print(f"{'T':>5} {'nx':>6} {'ng':>6} {'model s':>8} {'terms s':>8} {'build() s':>9} {'build s':>8} {'cpu s':>7} {'peak MiB':>9}")
+    print(f"{'T':>5} {'nx':>6} {'ng':>6} {'model s':>8} {'terms s':>8} {'build() s':>9} {'build s':>8} {'cpu s':>7} "
+          f"{'peak MiB':>9}")
     for T in args.T:
         out = subprocess.run([sys.executable, __file__, "--one", str(T)], check=True, capture_output=True, text=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
@@ -112,7 +113,8 @@ def main(argv=None) -> int:
         ys = [math.log(r["build_cpu_s"]) for r in rows]
         mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
         k = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
-        print(f"build CPU time ~ T^{k:.2f}  (problem type {rows[-1]['type']}, import-only peak {rows[0]['import_mb']:.1f} MiB)")
+        print(f"build CPU time ~ T^{k:.2f}  (problem type {rows[-1]['type']}, "
+              f"import-only peak {rows[0]['import_mb']:.1f} MiB)")
     return 0
 
 

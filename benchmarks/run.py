@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -246,7 +245,10 @@ def err_cell(d, key="pos_err_m", scale=1e3):
 
 def table(rows, header) -> str:
     w = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
-    line = lambda r: "  ".join(str(x).rjust(w[i]) if i else str(x).ljust(w[i]) for i, x in enumerate(r))
+
+    def line(r):
+        return "  ".join(str(x).rjust(w[i]) if i else str(x).ljust(w[i]) for i, x in enumerate(r))
+
     sep = "  ".join("-" * x for x in w)
     return "\n".join([line(header), sep] + [line(r) for r in rows])
 

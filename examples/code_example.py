@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.code_example`` (also ``optas demo code_example``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.code_example``
+(also ``optas demo code_example``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.experiment1`` (also ``optas demo experiment1``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.experiment1``
+(also ``optas demo experiment1``)."""
 
 import sys
 

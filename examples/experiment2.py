@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.experiment2`` (also ``optas demo experiment2``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.experiment2``
+(also ``optas demo experiment2``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.figure_eight`` (also ``optas demo figure_eight``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.figure_eight``
+(also ``optas demo figure_eight``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.figure_eight_param`` (also ``optas demo figure_eight_param``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.figure_eight_param``
+(also ``optas demo figure_eight_param``)."""
 
 import sys
 

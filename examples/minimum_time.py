@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.minimum_time`` (also ``optas demo minimum_time``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.minimum_time``
+(also ``optas demo minimum_time``)."""
 
 import sys
 

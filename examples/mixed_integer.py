@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.mixed_integer`` (also ``optas demo mixed_integer``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.mixed_integer``
+(also ``optas demo mixed_integer``)."""
 
 import sys
 

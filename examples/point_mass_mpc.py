@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.point_mass_mpc`` (also ``optas demo point_mass_mpc``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.point_mass_mpc``
+(also ``optas demo point_mass_mpc``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.point_mass_planner`` (also ``optas demo point_mass_planner``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.point_mass_planner``
+(also ``optas demo point_mass_planner``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.sphere_collision`` (also ``optas demo sphere_collision``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.sphere_collision``
+(also ``optas demo sphere_collision``)."""
 
 import sys
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Thin launcher: the example lives in the package as ``optas.examples.torque_control`` (also ``optas demo torque_control``)."""
+"""Thin launcher: the example lives in the package as ``optas.examples.torque_control``
+(also ``optas demo torque_control``)."""
 
 import sys
 

@@ -138,6 +138,8 @@ class PinocchioReference:
         return self.data.oMf[self.frame(link)].homogeneous.copy()
 
     def jacobian(self, link: str) -> np.ndarray:
-        """6×ndof world-aligned (LOCAL_WORLD_ALIGNED: link origin, world axes) Jacobian, rows linear then angular, optas columns."""
-        J = self.pin.getFrameJacobian(self.model, self.data, self.frame(link), self.pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        """6×ndof world-aligned (LOCAL_WORLD_ALIGNED: link origin, world axes) Jacobian, rows linear then angular,
+        optas columns."""
+        J = self.pin.getFrameJacobian(self.model, self.data, self.frame(link),
+                                      self.pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return J[:, self.v_index]

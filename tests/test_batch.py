@@ -16,8 +16,8 @@ import pytest
 
 import optas
 import optas.batch
-from optas.examples import ik_dataset
 from batch_helpers import CRASH_ALWAYS, CRASH_ONCE, CrashingSolver
+from optas.examples import ik_dataset
 from robot_paths import PinocchioReference, kuka_lwr
 
 TESTS = Path(__file__).resolve().parent

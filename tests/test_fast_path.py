@@ -1,9 +1,6 @@
 """The control-loop fast path (``CasADiSolver.setup(..., fast=True[, compile=True])``) gives the
 same answers as the plain path, reports failures truthfully and compiles once per problem."""
 
-import os
-import warnings
-
 import numpy as np
 import pytest
 

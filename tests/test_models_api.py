@@ -35,7 +35,7 @@ def _urdf_joints(path):
     out = []
     for j in ET.parse(path).getroot().findall("joint"):
         lim = j.find("limit")
-        get = lambda k: None if lim is None or lim.get(k) is None else float(lim.get(k))  # noqa: E731
+        get = lambda k: None if lim is None or lim.get(k) is None else float(lim.get(k))  # noqa: E731, B023  (used in this iteration)
         out.append((j.get("name"), j.get("type"), get("lower"), get("upper"), get("velocity"),
                     j.find("mimic") is not None))
     return out
@@ -49,12 +49,12 @@ def test_names_indexes_limits_match_urdf(getter):
     root = ET.parse(path).getroot()
     joints = _urdf_joints(path)
     assert robot.joint_names == [j[0] for j in joints]
-    assert robot.link_names == [l.get("name") for l in root.findall("link")]
+    assert robot.link_names == [e.get("name") for e in root.findall("link")]
     actuated = [j for j in joints if j[1] in ("revolute", "continuous", "prismatic") and not j[5]]
     assert robot.actuated_joint_names == [j[0] for j in actuated]
     assert robot.ndof == len(actuated) == robot.dim
     children = {j.find("child").get("link") for j in root.findall("joint")}
-    assert robot.get_root_link() == next(l.get("name") for l in root.findall("link") if l.get("name") not in children)
+    assert robot.get_root_link() == next(e.get("name") for e in root.findall("link") if e.get("name") not in children)
     lo = robot.lower_actuated_joint_limits.full().ravel()
     hi = robot.upper_actuated_joint_limits.full().ravel()
     vel = robot.velocity_actuated_joint_limits.full().ravel()
@@ -226,7 +226,7 @@ def test_random_joint_positions_box_filter():
 
     def inside(q):
         ref.placements(q)
-        P = np.array([ref.transform(l)[:3, 3] for l in robot.link_names])
+        P = np.array([ref.transform(link)[:3, 3] for link in robot.link_names])
         return bool(np.all((P >= [b[0] for b in box.values()]) & (P <= [b[1] for b in box.values()])))
 
     unfiltered = robot.get_random_joint_positions(n=30).full()
@@ -239,7 +239,7 @@ def test_random_joint_positions_box_filter():
     for q in Qb.T:
         ref.placements(q)
         Tb = np.linalg.inv(ref.transform("lbr_iiwa_link_2"))
-        z = [(Tb @ ref.transform(l))[2, 3] for l in robot.link_names]
+        z = [(Tb @ ref.transform(link))[2, 3] for link in robot.link_names]
         assert min(z) >= -1.0 and max(z) <= 0.2
     T = robot.get_random_pose_in_global_link("lbr_iiwa_link_7").full()
     np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)

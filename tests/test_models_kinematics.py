@@ -59,8 +59,8 @@ def setup(request):
 def _links_for_jacobians(robot: optas.RobotModel, count: int = 6):
     """A spread of links: the leaves (end effectors) first, then some inner links."""
     tree = robot._tree
-    leaves = [l for l in tree.link_names if not tree.children.get(l)]
-    inner = [l for l in tree.link_names if l not in leaves]
+    leaves = [link for link in tree.link_names if not tree.children.get(link)]
+    inner = [link for link in tree.link_names if link not in leaves]
     picked = leaves[:count] + inner[1::max(1, len(inner) // 3)]
     return list(dict.fromkeys(picked))
 
@@ -191,7 +191,7 @@ def test_base_frame_jacobians(setup):
     links = robot.link_names
     tree = robot._tree
     # a moving base (an inner link of a chain) exercises the d(base)/dq terms
-    base = [l for l in links if tree.parent_joint[l] and tree.joints[tree.parent_joint[l]].is_moving][1]
+    base = [link for link in links if tree.parent_joint[link] and tree.joints[tree.parent_joint[link]].is_moving][1]
     tip = _links_for_jacobians(robot, 1)[0]
     qs = cs.SX.sym("q", robot.ndof)
     dpos = cs.Function("dpos", [qs], [cs.jacobian(robot.get_link_position(tip, qs, base), qs)])
@@ -306,7 +306,8 @@ def _pybullet_fk(path, robot, configs):
     client = p.connect(p.DIRECT)
     try:
         body = p.loadURDF(path, useFixedBase=True, physicsClientId=client)
-        info = [p.getJointInfo(body, i, physicsClientId=client) for i in range(p.getNumJoints(body, physicsClientId=client))]
+        info = [p.getJointInfo(body, i, physicsClientId=client)
+                for i in range(p.getNumJoints(body, physicsClientId=client))]
         tree = robot._tree
         out = []
         for q in configs:

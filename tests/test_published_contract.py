@@ -114,7 +114,8 @@ def test_task_model_limits_are_the_pair_as_given():
 
 def test_in_limit_returns_a_dm(kuka):
     tm = optas.TaskModel("pm", 2, dlim={0: [-1, 1]})
-    inside, outside = tm.in_limit(np.array([[0.5, 0.5], [0.5, 0.5]]), 0), tm.in_limit(np.array([[0.5, 1.5], [0.5, 0.5]]), 0)
+    inside = tm.in_limit(np.array([[0.5, 0.5], [0.5, 0.5]]), 0)
+    outside = tm.in_limit(np.array([[0.5, 1.5], [0.5, 0.5]]), 0)
     assert isinstance(inside, cs.DM) and float(inside) == 1.0  # published: DM(1)
     assert isinstance(outside, cs.DM) and float(outside) == 0.0  # published: DM(0)
     Q = np.vstack([Q0, Q0[::-1], -Q0]).T

@@ -17,7 +17,6 @@ import math
 import os
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -233,9 +232,9 @@ def graph(tmp_path_factory):
         "host": start_node("optas.ros.host", ["--hz", str(HZ)], core.env, open(logs / "host.log", "w")),
         "fault": start_node("optas.ros.host", ["--name", "fault_host", "--hz", str(HZ), "--allow-dir", str(controllers),
                                                *fake], core.env, open(logs / "fault.log", "w")),
-        "sec": start_node("optas.ros.host", ["--name", "sec_host", "--allow", "sec_pkg", "--allow-dir", str(sec.allowed),
-                                             "target:=/sec/target"], dict(core.env, PYTHONPATH=str(sec.pkgs)),
-                          open(logs / "sec.log", "w")),
+        "sec": start_node("optas.ros.host", ["--name", "sec_host", "--allow", "sec_pkg",
+                                             "--allow-dir", str(sec.allowed), "target:=/sec/target"],
+                          dict(core.env, PYTHONPATH=str(sec.pkgs)), open(logs / "sec.log", "w")),
     }
     for srv in ("/optas_host/load", "/fault_host/load", "/sec_host/load"):
         rospy.wait_for_service(srv, timeout=30.0)

@@ -12,8 +12,15 @@ import sys
 import pytest
 
 from optas.exceptions import NotAllowedError
-from optas.ros.allowlist import (EXAMPLE_MODULES, MAX_SPEC_LEN, Allowlist, Target, check_module_location,
-                                 split_entries, unsafe_directory)
+from optas.ros.allowlist import (
+    EXAMPLE_MODULES,
+    MAX_SPEC_LEN,
+    Allowlist,
+    Target,
+    check_module_location,
+    split_entries,
+    unsafe_directory,
+)
 from optas.ros.host import resolve_manager_class
 
 FIG8 = "optas.ros.figure_eight:FigureEightController"

@@ -3,13 +3,15 @@ import sys
 
 
 def test_import_is_light():
-    code = "import sys, optas; print(sorted(m for m in ('vtk', 'pybullet', 'matplotlib', 'rospy', 'pyvista') if m in sys.modules))"
+    code = ("import sys, optas; "
+            "print(sorted(m for m in ('vtk', 'pybullet', 'matplotlib', 'rospy', 'pyvista') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
 
 def test_version_and_casadi_names():
     import casadi
+
     import optas
 
     assert isinstance(optas.__version__, str)

@@ -8,8 +8,8 @@ that is missing here simply does not appear (the commercial ones).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Dict, Optional
+from dataclasses import dataclass
+from typing import Callable, Dict
 
 import numpy as np
 import pytest
@@ -164,7 +164,8 @@ CASES = {
 QUIET = {
     "ipopt": {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10},
     # exact-Hessian SQP on a linear cost starts with a zero Hessian (an unbounded QP): use BFGS
-    "sqpmethod": {"hessian_approximation": "limited-memory", "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+    "sqpmethod": {"hessian_approximation": "limited-memory", "print_header": False, "print_iteration": False,
+                  "print_status": False, "print_time": False,
                   "qpsol_options": {"print_problem": False}},
     "bonmin": {"print_time": False, "bonmin.print_level": 0},
     "fatrop": {"fatrop.print_level": 0},
@@ -246,8 +247,8 @@ for _n in NLP_BATTERY:
 for _n in QP_BATTERY:
     # proxqp reports every LP (zero Hessian) primal infeasible: a limitation of the plugin, so LPs go elsewhere
     SOLVERS[f"casadi-{_n}"] = SolverSpec(
-        _casadi(_n), lambda case, _n=_n: (_qp_like(case) and not (_n == "proxqp" and case.kind == "lp")) or (case.kind == "milp" and _n in MILP_QP)
-        or (case.kind == "miqp" and _n in MIQP_QP))
+        _casadi(_n), lambda case, _n=_n: (_qp_like(case) and not (_n == "proxqp" and case.kind == "lp"))
+        or (case.kind == "milp" and _n in MILP_QP) or (case.kind == "miqp" and _n in MIQP_QP))
 for _n in LP_BATTERY:
     SOLVERS[f"casadi-{_n}"] = SolverSpec(
         _casadi(_n), lambda case, _n=_n: case.kind == "lp" or (case.kind == "milp" and _n in MILP_QP))

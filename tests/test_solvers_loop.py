@@ -367,7 +367,9 @@ def test_docs_example_backend_works():
 
 def test_robot_without_position_states_solves():
     # Published differential-IK scripts optimise joint velocities only (time_derivs=[1]).
-    import pybullet_data, os
+    import os
+
+    import pybullet_data
     robot = optas.RobotModel(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"), time_derivs=[1])
     builder = optas.OptimizationBuilder(T=1, robots=robot, derivs_align=True)
     dq = builder.get_model_state(robot.get_name(), 0, time_deriv=1)

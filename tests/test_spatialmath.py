@@ -7,7 +7,6 @@ evaluated numerically through a ``casadi.Function``. Numeric input must give
 ``DM``, symbolic input ``SX``.
 """
 
-import functools
 import inspect
 
 import casadi as cs
@@ -163,7 +162,7 @@ def test_arrayify_args_converts_everything_array_like():
     seen = {}
 
     @sm.arrayify_args
-    def f(a, b=[1.0, 2.0], *rest, c=None, s="text", d=(4.0, 5.0, 6.0), **kw):
+    def f(a, b=[1.0, 2.0], *rest, c=None, s="text", d=(4.0, 5.0, 6.0), **kw):  # noqa: B006  (a list default on purpose)
         """doc of f"""
         seen.update(a=a, b=b, rest=rest, c=c, s=s, d=d, kw=kw)
         return a
@@ -231,7 +230,7 @@ def test_arrayify_args_nested_and_symbolic_sequences(rng):
 
 def test_arrayify_args_default_not_mutated_between_calls():
     @sm.arrayify_args
-    def g(v=[1.0, 2.0]):
+    def g(v=[1.0, 2.0]):  # noqa: B006  (the mutable default under test)
         return v
 
     a = g()

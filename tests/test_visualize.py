@@ -33,7 +33,8 @@ def kuka_urdf() -> str:
 def panda_urdf() -> str:
     """example-robot-data's Panda: DAE visual meshes named by package:// paths, no URDF materials."""
     for key in ("purelib", "platlib"):
-        p = Path(sysconfig.get_paths()[key]) / "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+        p = (Path(sysconfig.get_paths()[key])
+             / "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf")
         if p.is_file():
             return str(p)
     raise FileNotFoundError("example-robot-data is not installed (pip install example-robot-data)")

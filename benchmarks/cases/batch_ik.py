@@ -48,8 +48,7 @@ def main(argv=None) -> int:
     import optas
     import optas.batch
     from optas.batch.native import NativeBatch
-    from optas.examples import _common as C
-    from optas.examples import ik_dataset as D
+    from optas.examples import _common as C, ik_dataset as D
 
     urdf, ee = C.kuka_lwr()
     robot, opt = D.pose_ik_problem(urdf, ee)
@@ -106,8 +105,9 @@ def main(argv=None) -> int:
                 ts = optas.CasADiSolver(tiny.build()).setup("qrqp")
                 ts.solve_batch({"a": np.zeros(4 * k)}, engine=eng, chunk_size=1)
                 tasks = 200
-                (_, t_tasks) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine=eng, chunk_size=1))
-                (_, t_local) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine="serial"))
+                # timed() calls each lambda at once, inside this iteration
+                (_, t_tasks) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine=eng, chunk_size=1))  # noqa: B023
+                (_, t_local) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine="serial"))  # noqa: B023
                 report[f"{label} ×{k} per-task overhead ms"] = 1e3 * (t_tasks * k - t_local) / tasks
     ref = D.tracik_on(urdf, robot.get_root_link(), ee, data, seed_q, (lo, up))
     if ref is not None:

@@ -34,6 +34,7 @@ def target(p0, t):
 
 def body(args):
     import numpy as np
+
     import optas
 
     dt, tol = args.dt, args.tol

@@ -53,7 +53,7 @@ def body(args):
     try:
         from trac_ik import TracIK
     except ImportError as e:
-        raise C.NotAvailable(f"pytracik is not installed ({e}); pip install pytracik")
+        raise C.NotAvailable(f"pytracik is not installed ({e}); pip install pytracik") from e
 
     t0 = time.perf_counter()
     ik = TracIK(

@@ -33,6 +33,7 @@ import _common as C  # noqa: E402
 
 def body(args):
     import numpy as np
+
     import optas
 
     rss_after_import = C.maxrss_mb()

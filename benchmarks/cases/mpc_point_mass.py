@@ -39,6 +39,7 @@ def obstacle_at(t):
 
 def body(args):
     import numpy as np
+
     import optas
 
     T, dt = args.T, args.dt

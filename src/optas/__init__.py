@@ -10,7 +10,7 @@ from casadi import *  # noqa: F401,F403  (the published package re-exports CasAD
 import casadi as cs  # noqa: F401
 import numpy as np  # noqa: F401
 
-from ._version import __version__
+from ._version import __version__  # noqa: F401  (optas.__version__)
 from . import spatialmath, sx_container, models  # noqa: F401
 from .spatialmath import *  # noqa: F401,F403
 from .spatialmath import pi  # noqa: F401  (CasADi's pi is the same number)

@@ -131,7 +131,8 @@ class StandardBounds:
         both = np.isfinite(lo) & np.isfinite(up) & ~np.isin(np.arange(nx), list(fixed))
         crossed = both & (lo > up)
         if crossed.any():
-            worst = max(worst, float(np.max((lo - up)[crossed] / np.maximum(1.0, np.minimum(abs(lo), abs(up))[crossed]))))
+            worst = max(worst, float(np.max((lo - up)[crossed]
+                                            / np.maximum(1.0, np.minimum(abs(lo), abs(up))[crossed]))))
             up = np.where(crossed, lo, up)
         lbx = _bounds_vector(lo, sym_lo, cs.fmax)
         ubx = _bounds_vector(up, sym_up, cs.fmin)
@@ -210,7 +211,8 @@ class StandardBounds:
                     for r, (l_r, u_r) in enumerate(zip(_entries(lb), _entries(ub))):
                         if _is_num(l_r) and _is_num(u_r):
                             if float(l_r) > float(u_r):
-                                worst = max(worst, (float(l_r) - float(u_r)) / max(1.0, min(abs(float(l_r)), abs(float(u_r)))))
+                                worst = max(worst, (float(l_r) - float(u_r))
+                                            / max(1.0, min(abs(float(l_r)), abs(float(u_r)))))
                                 ub[r] = float(l_r)
                             continue
                         if (_is_num(l_r) and float(l_r) == -np.inf) or (_is_num(u_r) and float(u_r) == np.inf):

@@ -145,7 +145,8 @@ class OptimizationBuilder:
             n = self._n_columns(model, d)
             if n < 1:
                 raise ValueError(
-                    f"T={self.T if model.T is None else model.T} is too small for model {model.get_name()!r}: time derivative {d} needs "
+                    f"T={self.T if model.T is None else model.T} is too small for model {model.get_name()!r}: "
+                    f"time derivative {d} needs "
                     f"T ≥ {d + 1} (or derivs_align=True)"
                 )
             if isinstance(model, RobotModel):
@@ -563,7 +564,8 @@ class OptimizationBuilder:
             self.add_equality_constraint(label, x, init)
 
     def fix_configuration(self, name: str, config=None, time_deriv: int = 0, t: int = 0) -> None:
-        """Fix the state of order ``time_deriv`` at time index ``t`` (negative from the end) to ``config`` (default zeros).
+        """Fix the state of order ``time_deriv`` at time index ``t`` (negative from the end) to ``config``
+        (default zeros).
 
         A fixed value outside the state's limits by no more than the solver's ``feasibility_tol``
         (scaled by ``max(1, |value|)``) is accepted as it is; beyond that the solve fails as
@@ -663,7 +665,8 @@ def _square_of_linear(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX]):
 
 
 def _zero_norm_as_linear_rows(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX], reduce_constraint: bool):
-    """Linear rows ``e`` with ``lhs == rhs`` ⇔ ``e == 0`` (``reduce_constraint``: ``‖lhs − rhs‖² == 0`` ⇔ ``e == 0``), or ``None``.
+    """Linear rows ``e`` with ``lhs == rhs`` ⇔ ``e == 0`` (``reduce_constraint``: ``‖lhs − rhs‖² == 0`` ⇔
+    ``e == 0``), or ``None``.
 
     ``e`` is ``lhs − rhs`` itself when that is linear and the block is
     reduced; otherwise, when one side is 0 and every entry of the other is a
@@ -696,7 +699,8 @@ def _zero_norm_as_linear_rows(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX], reduce_co
 
 
 def _squared_terms(s: cs.SX) -> Optional[List[cs.SX]]:
-    """``[e_1, …, e_k]`` when the scalar ``s`` is ``Σ w_i e_i²`` with constant weights ``w_i`` all of one sign, else ``None``.
+    """``[e_1, …, e_k]`` when the scalar ``s`` is ``Σ w_i e_i²`` with constant weights ``w_i`` all of one sign,
+    else ``None``.
 
     Walks the expression with an explicit stack (a long sum is a deep tree).
     """

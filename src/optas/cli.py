@@ -1,4 +1,5 @@
-"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT``, ``optas view ROBOT.urdf``."""
+"""The ``optas`` command: ``optas demo [NAME]``, ``optas demo --list``, ``optas info ROBOT``,
+``optas view ROBOT.urdf``."""
 
 from __future__ import annotations
 
@@ -89,7 +90,8 @@ def _demos() -> Dict[str, Tuple[str, Callable[[List[str]], int]]]:
 
 
 def _default_demo(argv: List[str]) -> int:
-    """Experiment 2, kept to about a minute: the slow IPOPT + manipulability run is left to ``optas demo experiment2``."""
+    """Experiment 2, kept to about a minute: the slow IPOPT + manipulability run is left to
+    ``optas demo experiment2``."""
     from .examples import experiment2
 
     if not any(a.startswith("--manip-solvers") for a in argv):

@@ -49,7 +49,7 @@ def find_compiler() -> Optional[str]:
     return None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _compiler_takes(compiler: str, flag: str) -> bool:
     with tempfile.TemporaryDirectory(prefix="optas_cc_") as tmp:
         source = os.path.join(tmp, "probe.c")
@@ -71,7 +71,7 @@ def nlp_flags() -> Tuple[str, ...]:
     return ("-O2", *((NATIVE_FLAG,) if native else ()), "-fPIC", "-shared")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cpu_identity() -> str:
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()

@@ -84,7 +84,8 @@ class Violation:
 
     def __str__(self) -> str:
         if self.is_equality:
-            return f"{self.label}[{self.index}]: {self.value:.6g} should equal {self.lower:.6g} (off by {self.amount:.3g})"
+            return (f"{self.label}[{self.index}]: {self.value:.6g} should equal {self.lower:.6g}"
+                    f" (off by {self.amount:.3g})")
         return (f"{self.label}[{self.index}]: {self.value:.6g} not in [{self.lower:.6g}, {self.upper:.6g}]"
                 f" (violated by {self.amount:.3g})")
 

@@ -60,7 +60,8 @@ class SXContainer(OrderedDict):
                 self[label] = value
 
     def __add__(self, other: "SXContainer") -> "SXContainer":
-        """Union of two containers (labels must not overlap, else ``KeyError``; ``InputTypeError`` for a non-container)."""
+        """Union of two containers (labels must not overlap, else ``KeyError``; ``InputTypeError`` for a
+        non-container)."""
         if not isinstance(other, SXContainer):
             raise InputTypeError(f"an SXContainer adds only another SXContainer, not {type(other).__name__}")
         out = SXContainer()

@@ -65,7 +65,8 @@ def solver_factories() -> Dict[str, Callable]:
 
 def fastest(opt):
     """This project's fastest configuration: the fast path, compiled (C code cached on
-    disk; the first run with the manipulability term spends about 10 s compiling its Hessian). DAQP for a QP (the builder states the squared tolerances as linear bands, so
+    disk; the first run with the manipulability term spends about 10 s compiling its Hessian). DAQP for a QP
+    (the builder states the squared tolerances as linear bands, so
     the plain task is one); SQP over DAQP with a regularised Hessian when the manipulability
     term makes the cost nonconvex."""
     if opt.is_cost_quadratic() and opt.is_constraints_linear():
@@ -244,7 +245,7 @@ def plot(results: dict, targets: np.ndarray, lo: np.ndarray, up: np.ndarray, out
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.3 * n), sharex=True)
     t = DT * np.arange(1, r["_q"].shape[0] + 1)
     for j, a in enumerate(axes):
-        for (solver, manip), rr in results.items():
+        for (_solver, _manip), rr in results.items():
             a.plot(t, rr["_q"][:, j], lw=1)
         a.axhline(lo[j], color="r", ls=":"), a.axhline(up[j], color="r", ls=":")
         a.set_ylabel(f"q{j} [rad]", fontsize=8)

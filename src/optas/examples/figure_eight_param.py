@@ -14,8 +14,7 @@ import sys
 from typing import Optional, Sequence
 
 import optas
-from optas.examples import _common as C
-from optas.examples import figure_eight
+from optas.examples import _common as C, figure_eight
 
 NAME = "figure_eight_param"
 

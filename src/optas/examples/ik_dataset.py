@@ -103,7 +103,8 @@ def tracik_on(urdf: str, base: str, ee: str, targets: Dict[str, np.ndarray], see
     return {"wall_s": time.perf_counter() - start, "q": q, "found": ok}
 
 
-def errors(robot: optas.RobotModel, ee: str, Q: np.ndarray, targets: Dict[str, np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
+def errors(robot: optas.RobotModel, ee: str, Q: np.ndarray,
+           targets: Dict[str, np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
     """Position (m) and rotation (‖R − R*‖_F) errors of joint positions ``Q`` (n×7)."""
     fk = robot.get_global_link_transform_function(ee, n=Q.shape[0])
     T = np.asarray(fk(Q.T)).reshape(Q.shape[0], 4, 4)

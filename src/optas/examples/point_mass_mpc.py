@@ -85,7 +85,7 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     ax[0].plot(log_y[:, 0], log_y[:, 1], ".-", ms=3, label="point mass (closed loop)")
     ax[0].plot(log_obs[:, 0], log_obs[:, 1], color="tab:red", alpha=0.5, label="obstacle centre")
-    for t0, g in goals:
+    for _t0, g in goals:
         ax[0].plot(*g, "k*", ms=12)
     ax[0].set(aspect="equal", xlabel="x [m]", ylabel="y [m]")
     ax[0].legend(fontsize=8)

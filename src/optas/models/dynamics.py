@@ -175,7 +175,7 @@ class RigidBodyDynamics:
                 else:
                     dwk = dwk + a * qddj
             w[k], v[k], dw[k], dv[k] = wk, vk, dwk, dvk
-            m, h, I = body.mass, cs.DM(body.first_moment), cs.DM(body.inertia)
+            m, h, I = body.mass, cs.DM(body.first_moment), cs.DM(body.inertia)  # noqa: E741  (the inertia tensor)
             nk = I @ dwk + _cross(h, dvk)
             fk = m * dvk - _cross(h, dwk)
             if qd is not None:

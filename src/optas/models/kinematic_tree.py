@@ -9,7 +9,7 @@ revolute/continuous joints, translation along ``axis`` for prismatic ones).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -102,7 +102,7 @@ class KinematicTree:
 
     def traversal_joints(self) -> List[Joint]:
         """Joints ordered so that a joint comes after the joint of its parent link."""
-        return [self.joints[self.parent_joint[l]] for l in self.traversal_links() if self.parent_joint[l]]
+        return [self.joints[self.parent_joint[link]] for link in self.traversal_links() if self.parent_joint[link]]
 
     def chain_joints(self, link: str) -> List[Joint]:
         """Joints from the root down to ``link`` (root first)."""
@@ -131,9 +131,9 @@ def _inertial_of(link) -> Optional[Inertial]:
     T = origin_matrix(getattr(origin, "xyz", None), getattr(origin, "rpy", None))
     i = inertial.inertia
     if i is None:
-        I = np.zeros((3, 3))
+        I = np.zeros((3, 3))  # noqa: E741  (the inertia tensor)
     else:
-        I = np.array(
+        I = np.array(  # noqa: E741  (the inertia tensor)
             [[i.ixx, i.ixy, i.ixz], [i.ixy, i.iyy, i.iyz], [i.ixz, i.iyz, i.izz]], dtype=float
         )
     return Inertial(float(inertial.mass or 0.0), T[:3, 3].copy(), T[:3, :3].copy(), I)
@@ -144,12 +144,12 @@ def build_tree(urdf, source: str = "<urdf>") -> KinematicTree:
 
     ``source`` (a file path or ``"<string>"``) appears in every error message.
     """
-    links = [l.name for l in urdf.links]
+    links = [link.name for link in urdf.links]
     if not links:
         raise URDFError(f"{source}: the robot {urdf.name!r} has no links")
     joints: Dict[str, Joint] = {}
-    parent_joint: Dict[str, Optional[str]] = {l: None for l in links}
-    children: Dict[str, List[str]] = {l: [] for l in links}
+    parent_joint: Dict[str, Optional[str]] = {link: None for link in links}
+    children: Dict[str, List[str]] = {link: [] for link in links}
     for uj in urdf.joints:
         if uj.type not in SUPPORTED_JOINT_TYPES:
             raise JointTypeNotSupported(
@@ -204,7 +204,7 @@ def build_tree(urdf, source: str = "<urdf>") -> KinematicTree:
         )
         parent_joint[uj.child] = uj.name
         children[uj.parent].append(uj.name)
-    roots = [l for l in links if parent_joint[l] is None]
+    roots = [link for link in links if parent_joint[link] is None]
     if len(roots) != 1:
         raise URDFError(f"{source}: expected one root link, found {len(roots)}: {roots}")
     for j in joints.values():
@@ -226,7 +226,7 @@ def build_tree(urdf, source: str = "<urdf>") -> KinematicTree:
             seen.append(target.name)
             j.mimic = Mimic(target.mimic.joint, j.mimic.multiplier * target.mimic.multiplier,
                             j.mimic.multiplier * target.mimic.offset + j.mimic.offset)
-    inertials = {l.name: _inertial_of(l) for l in urdf.links}
+    inertials = {link.name: _inertial_of(link) for link in urdf.links}
     tree = KinematicTree(roots[0], joints, parent_joint, children, {k: v for k, v in inertials.items() if v})
     if len(tree.traversal_links()) != len(links):
         raise URDFError(f"{source}: the joints do not connect every link to the root {roots[0]!r}")

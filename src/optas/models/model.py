@@ -75,7 +75,8 @@ class Model:
         return self.dlim[time_deriv]
 
     def in_limit(self, x, time_deriv: int):
-        """``DM(1)`` when every entry of ``x`` (``dim``×n) lies within the limits of order ``time_deriv``, else ``DM(0)``.
+        """``DM(1)`` when every entry of ``x`` (``dim``×n) lies within the limits of order ``time_deriv``,
+        else ``DM(0)``.
 
         Symbolic ``x`` gives the symbolic test.
         """

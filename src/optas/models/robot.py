@@ -8,19 +8,17 @@ radians. "Global" quantities are expressed in the frame of the root link; a
 
 from __future__ import annotations
 
-import copy
-import os
 import pathlib
 import warnings
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ShapeError, UnknownNameError, URDFError, closest_names, unknown_name
+from ..exceptions import ShapeError, UnknownNameError, closest_names, unknown_name
 from ..linalg import det
 from ..spatialmath import ArrayType, CasADiArrayType
-from .kinematic_tree import KinematicTree, build_tree, origin_matrix
+from .kinematic_tree import KinematicTree, build_tree
 from .kinematics import TreeKinematics, quat_conj, quat_mul
 from .model import Model
 from .urdf_loading import load_urdf
@@ -127,7 +125,7 @@ class RobotModel(Model):
     @property
     def link_names(self) -> List[str]:
         """Every link in URDF order."""
-        return [l.name for l in self._urdf.links]
+        return [link.name for link in self._urdf.links]
 
     @property
     def actuated_joint_names(self) -> List[str]:
@@ -327,7 +325,7 @@ class RobotModel(Model):
         self._tree.check_link(base)
         positions = cs.Function(
             "all_link_positions", [self._kin().q],
-            [cs.horzcat(*(self._relative_position(l, base) for l in self.link_names))],
+            [cs.horzcat(*(self._relative_position(link, base) for link in self.link_names))],
         )
         out = []
         for _ in range(max_tries):
@@ -762,8 +760,6 @@ def _deprecated(old: str, new: str):
     """A method ``old`` that warns and forwards to ``new`` (names of the published package's older releases)."""
 
     def method(self, *args, **kwargs):
-        import warnings
-
         warnings.warn(f"RobotModel.{old} is deprecated; use RobotModel.{new}", DeprecationWarning, stacklevel=2)
         return getattr(self, new)(*args, **kwargs)
 
@@ -820,7 +816,8 @@ def _add_floating_base(urdf) -> None:
         child = root if i == len(chain) - 1 else f"floating_base_{label}_link"
         if child != root:
             urdf.add_link(ULink(name=child))
-        limit = JointLimit(lower=-np.inf, upper=np.inf, effort=np.inf, velocity=np.inf) if jtype == "prismatic" else None
+        limit = (JointLimit(lower=-np.inf, upper=np.inf, effort=np.inf, velocity=np.inf) if jtype == "prismatic"
+                 else None)
         urdf.add_joint(UJoint(name=f"floating_base_{label}", parent=parent, child=child, joint_type=jtype,
                               axis=axis, origin=Pose(xyz=[0, 0, 0], rpy=[0, 0, 0]), limit=limit))
         parent = child

@@ -82,6 +82,6 @@ def load_urdf(urdf_filename: Optional[str], urdf_string: Optional[str],
     if xacro_filename is not None:
         xml = xacro_to_urdf_string(path)
     else:
-        with open(path, "r", encoding="utf-8") as f:
+        with open(path, encoding="utf-8") as f:
             xml = f.read()
     return _parse(xml, path), path, os.path.dirname(os.path.abspath(path))

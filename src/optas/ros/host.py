@@ -68,8 +68,15 @@ from typing import Any, Dict, List, Optional, Tuple, Type
 
 from ..exceptions import InputLimitError, NotAllowedError
 from ._common import import_rospy, load_manager_srv, wait_for_master
-from .allowlist import (EXAMPLE_MODULES, HOW_TO_EXTEND, Allowlist, Target, check_file_location, check_module_location,
-                        split_entries)
+from .allowlist import (
+    EXAMPLE_MODULES,
+    HOW_TO_EXTEND,
+    Allowlist,
+    Target,
+    check_file_location,
+    check_module_location,
+    split_entries,
+)
 from .limits import BoundedROS, Limits, read_config
 
 
@@ -206,7 +213,8 @@ class HostNode:
         """The status as a dict (what ``~status`` publishes)."""
         m = self.manager
         with self._stats_lock:
-            out = {"manager": self.manager_spec, "kind": self.kind, "hz": self.hz, "achieved_hz": round(self.achieved_hz, 2),
+            out = {"manager": self.manager_spec, "kind": self.kind, "hz": self.hz,
+                   "achieved_hz": round(self.achieved_hz, 2),
                    "cycles": self.cycles, "failures": self.failures, "last_error": self.last_error,
                    "overruns": self.overruns, "waiting_for": self.waiting_for, "streaming": self.streaming,
                    "mean_hz": 0.0, "refused": self.refused, "last_refused": self.last_refused,

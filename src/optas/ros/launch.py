@@ -10,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, IO, List, Optional, Union
+from typing import IO, Dict, List, Optional, Union
 
 
 def free_port(host: str = "127.0.0.1") -> int:

@@ -154,7 +154,8 @@ class SimulatorNode:
         if isinstance(initial_positions, dict):
             unknown = [k for k in initial_positions if k not in self.robot.index]
             if unknown:
-                raise ValueError(f"~initial_positions names unknown joint(s) {unknown}; joints: {self.robot.joint_names}")
+                raise ValueError(f"~initial_positions names unknown joint(s) {unknown}; "
+                                 f"joints: {self.robot.joint_names}")
             for k, v in initial_positions.items():
                 q0[self.robot.joint_names.index(k)] = float(v)
         elif initial_positions:

@@ -38,7 +38,7 @@ def _nonzeros_address(dm: cs.DM) -> int:
     return _U64.from_address(int(dm.this) + _BEGIN).value
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def fast_path_works() -> bool:
     """True when a ``DM``'s nonzeros are where :class:`DMView` writes them (checked once)."""
     if _WORD != 8 or not hasattr(cs._casadi, "DM_swiginit"):

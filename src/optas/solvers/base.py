@@ -35,8 +35,8 @@ import casadi as cs
 import numpy as np
 
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
-from ..optimization import Optimization, Violation
 from ..layout import Slot
+from ..optimization import Optimization, Violation
 from ._dm import DMView
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
@@ -366,7 +366,8 @@ class Solver(abc.ABC):
         worst = self._worst_row(x)
         return ("constraints violated",
                 f"constraints violated at the returned point: {worst} (scaled violation {violation:.3g}, "
-                f"tolerance {self.feasibility_tol:g}); backend: {backend if backend is not None else _read_status(report)}")
+                f"tolerance {self.feasibility_tol:g}); "
+                f"backend: {backend if backend is not None else _read_status(report)}")
 
     def _worst_row(self, x: np.ndarray) -> str:
         """Name and values of the bound or row that ``x`` violates most (scaled), for messages."""
@@ -386,7 +387,7 @@ class Solver(abc.ABC):
         name = opt.x_entry_name(k) if k < x.size else f"constraint {opt.g_row_name(k - x.size)}"
         return f"{name} = {r[k]:.10g} outside [{lo[k]:.10g}, {up[k]:.10g}]"
 
-    def _forget_warm_start(self) -> None:
+    def _forget_warm_start(self) -> None:  # noqa: B027  (an optional hook: most backends keep nothing)
         """Called after a failed solve: a backend drops warm-start data that came from it."""
 
     # ------------------------------------------------------------ the backend
@@ -468,7 +469,8 @@ class Solver(abc.ABC):
 
     @staticmethod
     def interpolate(traj, T: float, **interp_args) -> Callable:
-        """Interpolate the columns of ``traj`` (m×N) over ``[0, T]`` seconds; extra arguments go to ``scipy.interpolate.interp1d``."""
+        """Interpolate the columns of ``traj`` (m×N) over ``[0, T]`` seconds; extra arguments go to
+        ``scipy.interpolate.interp1d``."""
         from scipy.interpolate import interp1d
 
         a = _to_array(traj, "traj")

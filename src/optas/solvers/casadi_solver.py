@@ -10,8 +10,13 @@ import numpy as np
 from ..exceptions import ProblemTypeError, SolverNotAvailableError
 from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
-from .casadi_options import (NO_ITERATE_WHEN_INFEASIBLE, STATUS_NAMES, named_status, native_stdout_silenced,
-                             plugin_options)
+from .casadi_options import (
+    NO_ITERATE_WHEN_INFEASIBLE,
+    STATUS_NAMES,
+    named_status,
+    native_stdout_silenced,
+    plugin_options,
+)
 from .fast_path import _message
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
@@ -63,7 +68,8 @@ class CasADiSolver(Solver):
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
-                constraints (OSQP: ``eps`` 1e-8), and what a plugin needs to run here. ``error_on_fail: True`` here means the same as the solver's own
+                constraints (OSQP: ``eps`` 1e-8), and what a plugin needs to run here.
+                ``error_on_fail: True`` here means the same as the solver's own
                 ``error_on_fail``: a failed solve raises :class:`~optas.exceptions.SolveError`.
             warm_start_duals: start each solve from the previous successful solve's multipliers
                 (primal start: the seed from :meth:`reset_initial_seed`).
@@ -175,7 +181,8 @@ class CasADiSolver(Solver):
                 reason = (f"QP plugin {name!r} cannot take the integer variables of this mixed-integer "
                           f"{'LP' if H_is_zero else 'QP'}; use 'bonmin'"
                           + (f" or {', '.join(map(repr, installed))}" if installed else "")
-                          + (" (installed here: none of " + ", ".join(map(repr, capable)) + ")" if not installed else ""))
+                          + (" (installed here: none of " + ", ".join(map(repr, capable)) + ")"
+                             if not installed else ""))
             options.setdefault("discrete", self.opt.discrete())
         if reason is not None:
             raise ProblemTypeError(reason)
@@ -213,7 +220,8 @@ class CasADiSolver(Solver):
             H, h, A, lba, uba = self._qp_data(self._p)
             args.update(h=H, g=h, a=A, lba=lba, uba=uba)
         if self._warm_start_duals and self._lam_x is not None:
-            args.update(lam_x0=self._lam_x, **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
+            args.update(lam_x0=self._lam_x,
+                        **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
         try:
             out = self._solver(**args)
         except RuntimeError as e:

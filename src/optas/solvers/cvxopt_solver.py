@@ -59,7 +59,8 @@ class CVXOPTSolver(Solver):
         self._qp_solver = options.pop("solver", None)
         self._options = {**_DEFAULT_OPTIONS, **options}
         H, h, A, lba, uba = self.opt.qp_function(bounds_as_rows=True).call([self.opt.p])
-        self._data = BufferedFunction(cs.Function("cvxopt_data", [self.opt.p], [H, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
+        self._data = BufferedFunction(cs.Function("cvxopt_data", [self.opt.p],
+                                                  [H, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
         self._H_pattern, self._A_pattern = self._data.patterns[0], self._data.patterns[2]
         self._m = A.shape[0]
         self._finish_setup()

@@ -148,7 +148,8 @@ class FastCall:
         given = (self._data.outputs[names.index("a")] if self.kind == "qp"
                  else out[self.plugin.index_out("g")])
         bounds: List[np.ndarray] = [self._data.outputs[names.index(n)] for n in
-                                    (("lbx", "ubx", "lba", "uba", "b") if self.kind == "qp" else ("lbx", "ubx", "lbg", "ubg"))]
+                                    (("lbx", "ubx", "lba", "uba", "b") if self.kind == "qp"
+                                     else ("lbx", "ubx", "lbg", "ubg"))]
         self._check = BufferedFunction(check, inputs=dict(enumerate([x, given, *bounds])))
 
     # ------------------------------------------------------------------- solving

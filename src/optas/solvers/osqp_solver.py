@@ -61,7 +61,8 @@ class OSQPSolver(Solver):
                 previous successful solve's dual variables; when False every solve is a cold start.
             settings: OSQP settings (``eps_abs``, ``max_iter``, ``verbose``, ...); OSQP 0.6 names
                 ``polish``/``warm_start`` are accepted. Defaults: ``verbose=False``,
-                ``eps_abs=eps_rel=1e-7``, ``polishing=False`` (OSQP 1.x prints on every polished solve), unless given here.
+                ``eps_abs=eps_rel=1e-7``, ``polishing=False`` (OSQP 1.x prints on every polished solve),
+                unless given here.
         """
         osqp = _import_osqp()
         import scipy.sparse  # noqa: F401  (fail early if SciPy is missing)
@@ -71,17 +72,19 @@ class OSQPSolver(Solver):
         self._use_warm_start = bool(use_warm_start)
         self._infinity = float(osqp.constant("OSQP_INFTY"))
         status_enum = getattr(osqp, "SolverStatus", None)
-        self._solved_val = int(status_enum.OSQP_SOLVED) if status_enum is not None else int(osqp.constant("OSQP_SOLVED"))
+        self._solved_val = (int(status_enum.OSQP_SOLVED) if status_enum is not None
+                            else int(osqp.constant("OSQP_SOLVED")))
 
         opt = self.opt
         H, h, A, lba, uba = opt.qp_function(bounds_as_rows=True).call([opt.p])
         P = cs.triu(0.5 * (H + H.T))  # OSQP reads the upper triangle of ½xᵀPx's P
-        self._data = BufferedFunction(cs.Function("osqp_data", [opt.p], [P, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
+        self._data = BufferedFunction(cs.Function("osqp_data", [opt.p],
+                                                  [P, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
         self._P_pattern, self._A_pattern = self._data.patterns[0], self._data.patterns[2]
         self._matrices_depend_on_p = bool(opt.np) and bool(cs.depends_on(cs.vertcat(cs.vec(P), cs.vec(A)), opt.p))
         self._m = A.shape[0]
 
-        Px, q, Ax, l, u = (a.copy() for a in self._data(self._p))
+        Px, q, Ax, l, u = (a.copy() for a in self._data(self._p))  # noqa: E741  (OSQP's names: l <= Ax <= u)
         self._Px, self._Ax = Px, Ax
         self._osqp = osqp.OSQP()
         self._osqp.setup(self._P_pattern.csc(Px), q, self._A_pattern.csc(Ax), self._clip(l), self._clip(u),
@@ -104,7 +107,7 @@ class OSQPSolver(Solver):
         self._y = None
 
     def _solve(self) -> np.ndarray:
-        Px, q, Ax, l, u = self._data(self._p)
+        Px, q, Ax, l, u = self._data(self._p)  # noqa: E741  (OSQP's names: l <= Ax <= u)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(Px)) and np.all(np.isfinite(Ax))):
             return self._fail("numerical error: problem data not finite (NaN or inf in P, q or A at these parameters)")
         update = {"q": q.copy(), "l": self._clip(l), "u": self._clip(u)}

@@ -121,7 +121,8 @@ class ScipyMinimizeSolver(Solver):
         self._hess_f = None
         if uses_hess:
             self._hess_f = _CachedEval(cs.Function("scipy_hess_f", [x, p], [cs.hessian(f, x)[0]]))
-        self._bounds_fn = BufferedFunction(cs.Function("scipy_bounds", [p], [cs.densify(e) for e in (opt.lbx, opt.ubx, opt.lbg, opt.ubg)]))
+        self._bounds_fn = BufferedFunction(cs.Function("scipy_bounds", [p],
+                                                       [cs.densify(e) for e in (opt.lbx, opt.ubx, opt.lbg, opt.ubg)]))
         self._gj = None
         self._hess_g = None
         if opt.ng:

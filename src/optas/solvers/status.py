@@ -147,5 +147,6 @@ class SolveStatus:
 
     def __repr__(self) -> str:
         it = self.backend_stats.get(self._iterations_key) if self._stats is not None else None
-        return (f"SolveStatus(success={self.success}, status={self.status!r}, iterations={it if it is not None else '?'}, "
+        return (f"SolveStatus(success={self.success}, status={self.status!r}, "
+                f"iterations={it if it is not None else '?'}, "
                 f"max_violation={self.max_violation:.3g}, solve_time={self.solve_time:.3g} s, result={self.result!r})")

@@ -32,8 +32,6 @@ geometry, ``package://`` paths, material colours) come from
 
 from __future__ import annotations
 
-from typing import Optional
-
 from .plan import Plan, load_plan, make_plan, save_plan  # noqa: F401  (NumPy only)
 from .urdf_visuals import DEFAULT_RGBA, MeshNotFoundWarning  # noqa: F401  (NumPy only at import)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-from typing import Dict, Optional, Sequence, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -58,7 +58,8 @@ class ViewServer:
         try:
             import viser
         except ImportError as e:
-            raise ImportError(f"the browser view needs viser ({e}); install it with: pip install 'optas[viz]'") from None
+            raise ImportError(f"the browser view needs viser ({e}); "
+                              "install it with: pip install 'optas[viz]'") from None
         self.robot = robot
         self.plan = plan
         self.loop = loop
@@ -82,7 +83,7 @@ class ViewServer:
         self.server.gui.configure_theme(show_logo=False, dark_mode=False)
 
         self._parts = robot_visual_parts(robot)
-        self._links = [l for l in robot.link_names if l in {p.link for p in self._parts}]
+        self._links = [link for link in robot.link_names if link in {p.link for p in self._parts}]
         self._poser = link_poser(robot, self._links)
         self._frames = {link: scene.add_frame(f"/robot/{link}", show_axes=False) for link in self._links}
         for i, part in enumerate(self._parts):
@@ -210,7 +211,7 @@ class ViewServer:
             try:
                 self.set_time(t)
             except Exception as e:  # a client disconnecting mid-update must not kill the player
-                warnings.warn(f"browser view: animation step failed: {e}")
+                warnings.warn(f"browser view: animation step failed: {e}", stacklevel=1)
 
     def wait(self) -> None:
         """Block until Ctrl-C, then stop the server."""

@@ -20,7 +20,7 @@ import json
 import os
 import warnings
 from dataclasses import dataclass, field
-from typing import Dict, List, Mapping, Optional, Sequence, Union
+from typing import Dict, List, Mapping, Optional
 
 import numpy as np
 
@@ -31,7 +31,8 @@ def _array(x, what: str) -> np.ndarray:
     try:
         return np.array(x, dtype=float)  # casadi.DM converts through __array__
     except Exception as e:
-        raise TypeError(f"{what} must be array-like (list, NumPy array or casadi.DM), got {type(x).__name__}: {e}") from None
+        raise TypeError(f"{what} must be array-like (list, NumPy array or casadi.DM), "
+                        f"got {type(x).__name__}: {e}") from None
 
 
 def normalize_obstacles(obstacles) -> np.ndarray:
@@ -173,7 +174,8 @@ def make_plan(robot_or_joint_names, Q, t=None, duration: Optional[float] = None,
         names = list(robot_or_joint_names)
     else:
         names = robot_or_joint_names.actuated_joint_names
-        if urdf is None and getattr(robot_or_joint_names, "_source", None) and os.path.isfile(str(robot_or_joint_names._source)):
+        if (urdf is None and getattr(robot_or_joint_names, "_source", None)
+                and os.path.isfile(str(robot_or_joint_names._source))):
             urdf = os.path.abspath(str(robot_or_joint_names._source))
     Qa = _array(Q, "Q")
     if Qa.ndim == 1:

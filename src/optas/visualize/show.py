@@ -63,8 +63,9 @@ def _skeleton(vis, robot, q) -> None:
     from .urdf_visuals import link_poser
 
     urdf = robot.get_urdf()
-    bare = {l.name for l in urdf.links if not getattr(l, "visuals", None) and getattr(l, "visual", None) is None}
-    missing = {l.name for l in urdf.links for v in (getattr(l, "visuals", None) or [])
+    bare = {link.name for link in urdf.links
+            if not getattr(link, "visuals", None) and getattr(link, "visual", None) is None}
+    missing = {link.name for link in urdf.links for v in (getattr(link, "visuals", None) or [])
                if getattr(getattr(v, "geometry", None), "filename", None) and not _mesh_found(robot, v)}
     without = bare | missing
     if not without:

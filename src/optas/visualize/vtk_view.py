@@ -39,8 +39,16 @@ def _import_vtk(offscreen: bool):
         import vtkmodules.vtkInteractionStyle  # noqa: F401  (registers the interactor styles)
         import vtkmodules.vtkRenderingFreeType  # noqa: F401  (text)
         import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL back end)
-        from vtkmodules import (vtkCommonCore, vtkCommonDataModel, vtkCommonTransforms, vtkFiltersCore,
-                                vtkFiltersSources, vtkIOGeometry, vtkIOImage, vtkRenderingCore)
+        from vtkmodules import (
+            vtkCommonCore,
+            vtkCommonDataModel,
+            vtkCommonTransforms,
+            vtkFiltersCore,
+            vtkFiltersSources,
+            vtkIOGeometry,
+            vtkIOImage,
+            vtkRenderingCore,
+        )
         from vtkmodules.util import numpy_support
     except ImportError as e:
         raise ImportError(
@@ -492,7 +500,8 @@ class Visualizer:
               show_links: Union[bool, Sequence[str]] = False, link_axis_scale: float = 0.2,
               link_axis_linewidth: float = 1.0, link_center_radius: float = 0.01,
               link_center_rgb: Optional[ArrayLike] = None, link_center_alpha: Optional[float] = None,
-              display_link_names: Union[bool, Sequence[str]] = False, link_names_scale: ArrayLike = (0.005, 0.005, 0.005),
+              display_link_names: Union[bool, Sequence[str]] = False,
+              link_names_scale: ArrayLike = (0.005, 0.005, 0.005),
               link_names_rgb: ArrayLike = (1, 1, 1), link_names_alpha: float = 1.0,
               links: Optional[Sequence[str]] = None, rgb: Optional[ArrayLike] = None) -> list:
         """Draw ``robot_model`` (a :class:`~optas.models.RobotModel`) at configuration ``q`` (default zeros).
@@ -518,7 +527,7 @@ class Visualizer:
         parts = self._robot_parts(robot_model, links)
         needed = list(dict.fromkeys([p.link for p in parts] + frame_links + label_links))
         q = np.zeros(robot_model.ndof) if q is None else np.array(q, dtype=float).ravel()
-        poses = link_poser(robot_model, [l for l in all_links if l in set(needed)])(q)
+        poses = link_poser(robot_model, [link for link in all_links if link in set(needed)])(q)
         actors = [self._add(self._part_actor(p, poses[p.link], alpha, rgb), add) for p in parts]
         center_alpha = alpha if link_center_alpha is None else link_center_alpha
         for name in frame_links:
