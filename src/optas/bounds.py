@@ -39,7 +39,7 @@ problem is built, and only parameter-dependent entries cost symbolic terms.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -112,7 +112,7 @@ class StandardBounds:
         lo, up = np.full(nx, -np.inf), np.full(nx, np.inf)
         sym_lo: Dict[int, List[cs.SX]] = {}
         sym_up: Dict[int, List[cs.SX]] = {}
-        fixed: Dict[int, List[object]] = {}  # entry → its fixed values (floats or SX), first one wins
+        fixed: Dict[int, List[Union[float, cs.SX]]] = {}  # entry → its fixed values (floats or SX), first one wins
         exempt = np.zeros(nx, dtype=bool)
         self.bounded = np.zeros(nx, dtype=bool)
         for c in self._blocks:
@@ -321,10 +321,10 @@ def _is_num(v) -> bool:
     return isinstance(v, float)
 
 
-def _entries(v: cs.SX) -> List[object]:
+def _entries(v: cs.SX) -> List[Union[float, cs.SX]]:
     """The entries of a column: floats where constant, SX scalars where they depend on parameters."""
     if v.is_constant():
-        return np.asarray(cs.evalf(v)).ravel().tolist()
+        return cast(List[Union[float, cs.SX]], np.asarray(cs.evalf(v)).ravel().tolist())
     return [float(e) if e.is_constant() else e for e in cs.vertsplit(cs.densify(v))]
 
 

@@ -76,7 +76,8 @@ def _example_demo(name: str) -> Callable[[List[str]], int]:
     def run(argv: List[str]) -> int:
         import importlib
 
-        return importlib.import_module(f".examples.{name}", __package__).main(argv)
+        code: int = importlib.import_module(f".examples.{name}", __package__).main(argv)
+        return code
 
     return run
 

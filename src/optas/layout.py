@@ -26,6 +26,8 @@ import numpy as np
 
 from .sx_container import SXContainer
 
+_Array = np.ndarray  # Layout's field ``np`` hides the module inside its class body
+
 
 @dataclass(frozen=True)
 class Slot:
@@ -82,7 +84,7 @@ class Layout:
     p: Dict[str, Slot]
     x_aliases: Dict[str, Slot] = field(default_factory=dict)
     p_aliases: Dict[str, str] = field(default_factory=dict)
-    outputs: List[Tuple[str, np.ndarray]] = field(default_factory=list)
+    outputs: List[Tuple[str, _Array]] = field(default_factory=list)
 
     @classmethod
     def of(cls, decision_variables: SXContainer, parameters: SXContainer, models: Sequence) -> "Layout":

@@ -29,7 +29,7 @@ The published package's four constraint containers (``lin_eq_constraints``,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple, Type, TypeVar, cast
 
 import casadi as cs
 import numpy as np
@@ -37,6 +37,8 @@ import numpy as np
 from .bounds import BoundConflict, StandardBounds, entry_namer
 from .layout import Layout
 from .sx_container import SXContainer
+
+_T = TypeVar("_T")
 
 
 @dataclass
@@ -67,7 +69,7 @@ class Constraint:
     @property
     def size(self) -> int:
         """Number of rows."""
-        return self.g.numel()
+        return cast(int, self.g.numel())
 
 
 @dataclass
@@ -185,7 +187,7 @@ class Optimization:
 
     def x_entry_name(self, i: int) -> str:
         """Name of entry ``i`` of the stacked ``x``: ``"label[row,col]"``."""
-        namer = self._cache.get("x_namer")
+        namer = cast(Optional[Callable[[int], str]], self._cache.get("x_namer"))
         if namer is None:
             namer = self._cache["x_namer"] = entry_namer(self.decision_variables)
         return namer(i)
@@ -238,7 +240,7 @@ class Optimization:
 
     def parameter_used(self) -> np.ndarray:
         """One bool per entry of ``p``: True where the cost, a constraint or a bound depends on it."""
-        def make():
+        def make() -> np.ndarray:
             if not self.np:
                 return np.zeros(0, dtype=bool)
             exprs = cs.vertcat(self.cost, self.g, self.lbg, self.ubg, self.lbx, self.ubx)
@@ -270,7 +272,7 @@ class Optimization:
     # ------------------------------------------- the published constraint layout
 
     def _published_layout(self) -> Tuple[SXContainer, SXContainer, SXContainer, SXContainer]:
-        def make():
+        def make() -> Tuple[SXContainer, SXContainer, SXContainer, SXContainer]:
             lin_eq, lin_ineq, eq, ineq = SXContainer(), SXContainer(), SXContainer(), SXContainer()
             for c in self.constraints:
                 if c.is_equality:
@@ -302,10 +304,10 @@ class Optimization:
 
     # ------------------------------------------------------------ cached functions
 
-    def _cached(self, key: str, make):
+    def _cached(self, key: str, make: Callable[[], _T]) -> _T:
         if key not in self._cache:
             self._cache[key] = make()
-        return self._cache[key]
+        return cast(_T, self._cache[key])
 
     def bounds_function(self) -> cs.Function:
         """``p → (lbx, ubx, lbg, ubg)``, numeric bounds of the standard form."""
@@ -343,7 +345,7 @@ class Optimization:
 
     def quadratic_cost_terms(self) -> Tuple[cs.SX, cs.SX, cs.SX]:
         """SX ``(P, q, c)`` with ``f = xᵀPx + qᵀx + c`` (P symmetric, sparse; exact for a quadratic cost only)."""
-        def make():
+        def make() -> Tuple[cs.SX, cs.SX, cs.SX]:
             H, grad = cs.hessian(self.cost, self.x)
             x0 = cs.DM.zeros(self.nx)
             q = cs.densify(cs.substitute(grad, self.x, x0))
@@ -353,7 +355,7 @@ class Optimization:
 
     def linear_constraint_terms(self) -> Tuple[cs.SX, cs.SX]:
         """SX ``(A, b)`` with linear rows ``g_lin = A x + b`` (the first ``nlin`` rows of ``g``; A sparse)."""
-        def make():
+        def make() -> Tuple[cs.SX, cs.SX]:
             glin = self.g[: self.nlin] if self.nlin else cs.SX(0, 1)
             A = cs.jacobian(glin, self.x)
             b = cs.densify(cs.substitute(glin, self.x, cs.DM.zeros(self.nx)))
@@ -427,7 +429,7 @@ class Optimization:
 def _infinite_rows(v: cs.SX, sign: float) -> np.ndarray:
     """Mask of the rows of ``v`` that are the constant ``sign·∞`` (no bound on that side)."""
     if v.is_constant():
-        return np.asarray(cs.evalf(v)).ravel() == sign * np.inf
+        return cast(np.ndarray, np.asarray(cs.evalf(v)).ravel() == sign * np.inf)
     # Parameter-dependent bounds: only their constant entries can be infinite.
     return np.array([e.is_constant() and float(e) == sign * np.inf for e in cs.vertsplit(cs.densify(v))],
                     dtype=bool)
@@ -445,7 +447,7 @@ def _geq_form(c: Constraint) -> cs.SX:
     return cs.vertcat(*parts) if parts else cs.SX(0, 1)
 
 
-def _unpickle_problem(cls: type, data: bytes) -> "Optimization":
+def _unpickle_problem(cls: Type["Optimization"], data: bytes) -> "Optimization":
     import pickle
 
     with cs.global_unpickle_context():
@@ -505,7 +507,8 @@ PROBLEM_TYPES = (
 )
 
 
-def problem_type(is_quadratic: bool, has_constraints: bool, all_linear: bool, has_discrete: bool) -> type:
+def problem_type(is_quadratic: bool, has_constraints: bool, all_linear: bool,
+                 has_discrete: bool) -> Type["Optimization"]:
     """The problem class for a cost/constraint structure (any integer variable → mixed integer)."""
     if has_discrete:
         return MixedIntegerNonlinearCostNonlinearConstrained

@@ -378,11 +378,12 @@ class ROSManager(Manager):
         if not np.all(np.isfinite(data)):
             raise ValueError(f"target has non-finite entries at {np.flatnonzero(~np.isfinite(data)).tolist()}; "
                              "not published")
-        if self._command_pub is not None and data.size != len(self.joint_names):
-            raise ValueError(f"target has {data.size} entries but joint_names lists {len(self.joint_names)}")
+        names = self.joint_names or []  # set whenever there is a command publisher
+        if self._command_pub is not None and data.size != len(names):
+            raise ValueError(f"target has {data.size} entries but joint_names lists {len(names)}")
         self.target_pub.publish(self.Float64MultiArray(data=data.tolist()))
         if self._command_pub is not None:
-            msg = self._JointState(name=list(self.joint_names))
+            msg = self._JointState(name=list(names))
             if self.rosver == 1:
                 msg.header.stamp = self.rosapi.Time.now()
             setattr(msg, self.command_field, data.tolist())
@@ -440,7 +441,7 @@ class ROSController(ROSManager):
         self.reset()
         self.solve()
         if not self.did_solve():
-            stats = getattr(self.solver, "stats", lambda: {})() or {}
+            stats: dict = getattr(self.solver, "stats", lambda: {})() or {}
             status = stats.get("return_status", stats.get("status", "unknown status"))
             raise SolveFailedError(f"{type(self).__name__}: solve {self.num_solves} failed ({status}); "
                                    "target not published")
@@ -486,4 +487,5 @@ class ROSPlanner(ROSManager):
         self.solve()
         if not self.did_solve():
             raise SolveFailedError(f"{type(self).__name__}: planning failed")
-        return self.solver.interpolate(self.get_target(), duration, **interp_kwargs)
+        plan: Callable[[float], np.ndarray] = self.solver.interpolate(self.get_target(), duration, **interp_kwargs)
+        return plan

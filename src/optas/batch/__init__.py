@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Optional
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 
@@ -48,7 +48,7 @@ def solve_batch(solver, params, seeds=None, *, engine="auto", chunk_size: Option
             raise ValueError(f"chunk_size must be ≥ 1, got {chunk_size}")
         chunks = [(s, P[s:s + size], X0[s:s + size]) for s in range(0, n, size)]
         bar = _progress_bar(n, eng.name) if progress else None
-        spec_cache = {}
+        spec_cache: Dict[str, Tuple[bytes, str]] = {}
 
         def spec():
             if not spec_cache:

@@ -23,12 +23,15 @@ from __future__ import annotations
 
 import os
 from collections import deque
-from typing import Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 from ..exceptions import SolverNotAvailableError
 from .chunk import ChunkResult, solve_chunk, worker_solve
+
+if TYPE_CHECKING:
+    from .native import NativeBatch
 
 #: tries of a chunk (and then of each single entry of it) before giving up on it
 TRIES = 3
@@ -110,7 +113,7 @@ class Threads(Engine):
 
     def __init__(self, workers: Optional[int] = None):
         super().__init__(workers)
-        self._natives: Dict[int, object] = {}
+        self._natives: Dict[int, NativeBatch] = {}
 
     def run(self, job: Job) -> List[ChunkResult]:
         from .native import NativeBatch
@@ -119,7 +122,6 @@ class Threads(Engine):
         native = self._natives.get(key)
         if native is None or native.solver is not job.solver:
             native = NativeBatch(job.solver, self.workers)
-            native.solver = job.solver
             self._natives[key] = native
         out = []
         for start, P, X0 in job.chunks:

@@ -79,6 +79,7 @@ class NativeBatch:
         reason = thread_safety(solver) if parallelization == "thread" else None
         if reason is not None:
             raise ValueError(f"threads engine: {reason}; use engine='processes'")
+        self.solver = solver  # the solver this was built for
         self.workers = int(workers)
         self.parallelization = parallelization
         self.tol = solver.feasibility_tol

@@ -37,7 +37,7 @@ class BatchResult(Sequence):
         self._outputs = dict(layout.outputs)
 
     def __len__(self) -> int:
-        return self.x.shape[0]
+        return int(self.x.shape[0])
 
     def __getitem__(self, i):
         if isinstance(i, slice):

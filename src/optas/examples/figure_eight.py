@@ -11,7 +11,7 @@ position controllers; PyBullet's own forward kinematics measures the result.
 from __future__ import annotations
 
 import sys
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from optas.examples import _common as C
 NAME = "figure_eight"
 
 
-def figure_eight(p0: np.ndarray, t: np.ndarray, duration: float) -> np.ndarray:
+def figure_eight(p0: np.ndarray, t: Union[np.ndarray, Sequence[float]], duration: float) -> np.ndarray:
     """3×N targets: one figure of eight in the y–z plane through ``p0`` (m), period ``duration`` (s)."""
     s = 2 * np.pi * np.asarray(t) / duration
     return np.asarray(p0).reshape(3, 1) + np.vstack([0 * s, 0.15 * np.sin(s), 0.075 * np.sin(2 * s)])

@@ -20,7 +20,7 @@ import argparse
 import functools
 import sys
 import time
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -57,7 +57,7 @@ def random_targets(robot: optas.RobotModel, ee: str, n: int, seed: int = 0) -> D
     return {"p_target": T[:, :3, 3].copy(), "R_target": T[:, :3, :3].copy()}
 
 
-_FK: Dict[Tuple[str, str], object] = {}
+_FK: Dict[Tuple[str, str], Any] = {}  # casadi.Function of each (urdf, ee)
 
 
 def pose_reached(x: np.ndarray, p: np.ndarray, urdf: str, ee: str) -> np.ndarray:
@@ -80,7 +80,7 @@ def make_solver(opt) -> optas.CasADiSolver:
 
 
 def tracik_on(urdf: str, base: str, ee: str, targets: Dict[str, np.ndarray], seed_q: np.ndarray,
-              limits: Tuple[np.ndarray, np.ndarray]) -> Optional[Dict[str, np.ndarray]]:
+              limits: Tuple[np.ndarray, np.ndarray]) -> Optional[Dict[str, Any]]:
     """TracIK on the same targets from ``seed_q`` (``None`` without pytracik): time and joints per target."""
     try:
         import trac_ik
@@ -163,7 +163,8 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False, targe
     ax[1].set(xscale="log", xlabel="error", ylabel="targets", title="pose errors")
     ax[1].legend(fontsize=7)
     files = [C.save(fig, outdir / "ik_dataset.png", gui)]
-    np.savez(outdir / "ik_dataset.npz", q=best.stack(f"{name}/q"), reached=best.success, **data)
+    np.savez(outdir / "ik_dataset.npz", q=best.stack(f"{name}/q"), reached=best.success,
+             **data)  # type: ignore[arg-type]  # mypy checks **data against allow_pickle
     files.append(str(outdir / "ik_dataset.npz"))
     return {"targets": n, "rows": rows, "reached": {e: r.solved_fraction for e, r in results.items()},
             "answers_identical": all(np.array_equal(r.x, results[engines[0]].x) for r in results.values()),

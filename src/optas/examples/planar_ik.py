@@ -100,7 +100,10 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         solver.reset_parameters({"qc": q, "v": v})
         dq = np.asarray(solver.solve()["dq"]).flatten()
         q = q + dt * dq
-        ts.append(t + dt), path.append(analytic_tip(q)), ref.append(desired), qs.append(q)
+        ts.append(t + dt)
+        path.append(analytic_tip(q))
+        ref.append(desired)
+        qs.append(q)
     path, ref, qs = np.array(path), np.array(ref), np.array(qs)
     errors = np.linalg.norm(path - ref, axis=1)
 

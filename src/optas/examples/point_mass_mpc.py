@@ -75,7 +75,9 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         prev = {"y": np.asarray(sol["point_mass/y"]), "dy": np.asarray(sol["point_mass/dy"])}
         # The plant: first velocity only, plus a little drift the model does not know.
         y = y + DT * prev["dy"][:, 0] + rng.normal(0.0, 0.002, 2)
-        log_t.append(t + DT), log_y.append(y.copy()), log_obs.append(obstacle_at(t + DT).flatten())
+        log_t.append(t + DT)
+        log_y.append(y.copy())
+        log_obs.append(obstacle_at(t + DT).flatten())
         progress(k + 1)
     log_y, log_obs = np.array(log_y), np.array(log_obs)
     clearance = np.linalg.norm(log_y - log_obs, axis=1) - RADIUS

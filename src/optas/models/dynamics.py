@@ -19,8 +19,8 @@ the constant Jacobian ``G = d(joint values)/dq``: ``tau = Gᵀ tau_joints`` and
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple, Union
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import casadi as cs
 import numpy as np
@@ -46,8 +46,10 @@ class _Body:
     multiplier: float  # joint value = multiplier * q[dof] + offset
     offset: float
     mass: float = 0.0
-    first_moment: np.ndarray = None  # mass * centre of mass (kg m), body frame
-    inertia: np.ndarray = None  # 3×3 rotational inertia about the body origin (kg m²)
+    # mass * centre of mass (kg m), body frame
+    first_moment: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # 3×3 rotational inertia about the body origin (kg m²)
+    inertia: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
 
     @property
     def is_prismatic(self) -> bool:
@@ -77,7 +79,7 @@ class RigidBodyDynamics:
         self.tree = tree
         self.actuated = list(actuated)
         self.ndof = len(self.actuated)
-        self.bodies: List[Optional[_Body]] = [None]  # index 0: the root, never moves
+        self.bodies: List[_Body] = [None]  # type: ignore[list-item]  # index 0: the root, never moves (never read)
         self._functions: Dict[str, cs.Function] = {}
         self._lump(tree)
 
@@ -146,7 +148,7 @@ class RigidBodyDynamics:
         dv: List = [-g if g is not None else zero] + [zero] * (nb - 1)  # gravity as a base acceleration
         n: List = [zero] * nb  # spatial force, moment about the body origin
         f: List = [zero] * nb  # spatial force, linear part
-        placement = [None] * nb
+        placement: List[Any] = [None] * nb
         values = self._joint_values(q, qd, qdd)
         for k in range(1, nb):
             body = self.bodies[k]
@@ -205,7 +207,7 @@ class RigidBodyDynamics:
         if nb == 1:
             return cs.SX.zeros(self.ndof, self.ndof)
         values = self._joint_values(q)
-        placement = [None] + [self._placement(self.bodies[k], values[k - 1][0]) for k in range(1, nb)]
+        placement: List[Any] = [None] + [self._placement(self.bodies[k], values[k - 1][0]) for k in range(1, nb)]
         mc = [0.0] + [cs.SX(b.mass) for b in self.bodies[1:]]
         hc = [None] + [cs.SX(cs.DM(b.first_moment)) for b in self.bodies[1:]]
         Ic = [None] + [cs.SX(cs.DM(b.inertia)) for b in self.bodies[1:]]

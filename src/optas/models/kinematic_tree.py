@@ -102,16 +102,17 @@ class KinematicTree:
 
     def traversal_joints(self) -> List[Joint]:
         """Joints ordered so that a joint comes after the joint of its parent link."""
-        return [self.joints[self.parent_joint[link]] for link in self.traversal_links() if self.parent_joint[link]]
+        return [self.joints[j] for j in (self.parent_joint[link] for link in self.traversal_links()) if j]
 
     def chain_joints(self, link: str) -> List[Joint]:
         """Joints from the root down to ``link`` (root first)."""
         self.check_link(link)
         chain = []
-        while self.parent_joint[link] is not None:
-            j = self.joints[self.parent_joint[link]]
+        parent = self.parent_joint[link]
+        while parent is not None:
+            j = self.joints[parent]
             chain.append(j)
-            link = j.parent
+            parent = self.parent_joint[j.parent]
         return chain[::-1]
 
     def check_link(self, link: str) -> None:

@@ -10,7 +10,7 @@ expressions, so building many link functions costs one FK pass.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Tuple
+from typing import Dict, List, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -70,7 +70,7 @@ def quat_conj(a: cs.SX) -> cs.SX:
 def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
-    return Rotation.from_matrix(R).as_quat()  # xyzw
+    return cast(np.ndarray, Rotation.from_matrix(R).as_quat())  # xyzw
 
 
 @dataclass

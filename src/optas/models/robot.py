@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pathlib
 import warnings
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Dict, List, Optional, Sequence, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -22,6 +22,9 @@ from .kinematic_tree import KinematicTree, build_tree
 from .kinematics import TreeKinematics, quat_conj, quat_mul
 from .model import Model
 from .urdf_loading import load_urdf
+
+if TYPE_CHECKING:
+    from .dynamics import RigidBodyDynamics
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -83,10 +86,10 @@ class RobotModel(Model):
         self._actuated = [j.name for j in self._tree.joints.values() if j.is_actuated]
         self._kinematics: Optional[TreeKinematics] = None
         self._functions: Dict[tuple, cs.Function] = {}
-        self._dynamics = None
+        self._dynamics: Optional[RigidBodyDynamics] = None
 
-    def _make_dlim(self) -> Dict[int, tuple]:
-        dlim = {
+    def _make_dlim(self) -> Dict[int, Sequence]:
+        dlim: Dict[int, Sequence] = {
             0: (self.lower_optimized_joint_limits, self.upper_optimized_joint_limits),
             1: (-self.velocity_optimized_joint_limits, self.velocity_optimized_joint_limits),
         }
@@ -731,19 +734,19 @@ class PerColumnFunction:
 
     def size1_in(self, i: int) -> int:
         """Rows of input ``i``."""
-        return self.function.size1_in(i)
+        return cast(int, self.function.size1_in(i))
 
     def size1_out(self, i: int) -> int:
         """Rows of output ``i``."""
-        return self.function.size1_out(i)
+        return cast(int, self.function.size1_out(i))
 
     def size2_in(self, i: int) -> int:
         """Columns of input ``i``."""
-        return self.function.size2_in(i)
+        return cast(int, self.function.size2_in(i))
 
     def size2_out(self, i: int) -> int:
         """Columns of output ``i``."""
-        return self.function.size2_out(i)
+        return cast(int, self.function.size2_out(i))
 
 
 def _axis_key(axis):
@@ -791,7 +794,7 @@ def _list3(v) -> List[float]:
     a = np.asarray(cs.DM(v).full() if isinstance(v, cs.DM) else v, dtype=float).flatten()
     if a.size != 3:
         raise ShapeError(f"expected 3 values, got {a.size}")
-    return a.tolist()
+    return cast(List[float], a.tolist())
 
 
 def _safe(label: str) -> str:

@@ -6,7 +6,7 @@ import contextlib
 import io
 import os
 import xml.etree.ElementTree as ET
-from typing import Optional, Tuple
+from typing import Any, Optional, Tuple
 
 from ..exceptions import URDFError
 
@@ -24,7 +24,7 @@ def _quiet_stderr():
         sys.stderr = old
 
 
-def _parse(xml: str, source: str):
+def _parse(xml: str, source: str) -> Any:
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:
@@ -65,18 +65,21 @@ def xacro_to_urdf_string(xacro_filename: str) -> str:
         doc = xacro.process_file(xacro_filename)
     except Exception as e:
         raise URDFError(f"{xacro_filename}: xacro failed: {e}") from None
-    return doc.toprettyxml(indent="  ")
+    xml: str = doc.toprettyxml(indent="  ")
+    return xml
 
 
 def load_urdf(urdf_filename: Optional[str], urdf_string: Optional[str],
-              xacro_filename: Optional[str]) -> Tuple[object, str, Optional[str]]:
+              xacro_filename: Optional[str]) -> Tuple[Any, str, Optional[str]]:
     """Return ``(robot, source, dirname)`` for exactly one of the three inputs."""
     given = [x is not None for x in (urdf_filename, urdf_string, xacro_filename)]
     if sum(given) != 1:
         raise ValueError("give exactly one of urdf_filename, urdf_string or xacro_filename")
     if urdf_string is not None:
         return _parse(urdf_string, "<urdf_string>"), "<urdf_string>", None
-    path = os.fspath(urdf_filename if urdf_filename is not None else xacro_filename)
+    given_path = urdf_filename if urdf_filename is not None else xacro_filename
+    assert given_path is not None  # exactly one of the three is given
+    path = os.fspath(given_path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"robot description not found: {os.path.abspath(path)}")
     if xacro_filename is not None:

@@ -54,7 +54,8 @@ def status(host: str = "/optas_host", timeout: float = 5.0) -> dict:
     from std_msgs.msg import String
 
     msg = rospy.wait_for_message(f"{host}/status", String, timeout=timeout)
-    return json.loads(msg.data)
+    out: dict = json.loads(msg.data)
+    return out
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -23,33 +23,34 @@ Configuration (YAML, all optional): ``hz``, ``urdf`` (file, used when no
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, List, Optional, Sequence, Union, cast
 
 import numpy as np
 
 from ..templates import ROSController
 
 
-def figure_eight(t: float, center: Sequence[float], period: float = 6.0,
+def figure_eight(t: float, center: Union[Sequence[float], np.ndarray], period: float = 6.0,
                  amplitude: Sequence[float] = (0.15, 0.08)) -> np.ndarray:
     """A point on the figure of eight at ``t`` seconds: a lemniscate in the y–z plane through ``center`` (m)."""
     w = 2.0 * math.pi / period
     c = np.asarray(center, dtype=float).flatten()
-    return c + np.array([0.0, amplitude[0] * math.sin(w * t), amplitude[1] * math.sin(2.0 * w * t)])
+    return cast(np.ndarray, c + np.array([0.0, amplitude[0] * math.sin(w * t), amplitude[1] * math.sin(2.0 * w * t)]))
 
 
 class FigureEightController(ROSController):
     """Differential IK tracking :func:`figure_eight`; see the module docstring."""
 
     command_field = "position"
+    joint_names: List[str]  # set by setup_solver
 
     def __init__(self, *args, **kwargs):
         from sensor_msgs.msg import JointState
 
         self.state_listener = {"joint_states": JointState}
-        self._t0 = None
-        self._center = None
-        self._ref_pub = None
+        self._t0: Optional[float] = None
+        self._center: Optional[np.ndarray] = None
+        self._ref_pub: Any = None  # a publisher, made on the first reset
         super().__init__(*args, **kwargs)
 
     def setup_solver(self):
@@ -103,6 +104,7 @@ class FigureEightController(ROSController):
             self._t0 = now
             self._center = self._fk(qc).full().flatten()
             self._ref_pub = self.add_publisher("figure_eight/reference", PointStamped)
+        assert self._center is not None
         target = figure_eight(now - self._t0 + self.dt, self._center, self.period, self.amplitude)
         self.solver.reset_parameters({"qc": qc, "target": target})
         self.solver.reset_initial_seed({f"{self.name}/q": qc})
@@ -113,4 +115,5 @@ class FigureEightController(ROSController):
 
     def get_target(self):
         """The joint positions of the solution (``ndof × 1``)."""
+        assert self.solution is not None  # read after a solve
         return self.solution[f"{self.name}/q"]

@@ -115,6 +115,8 @@ def _load_module(target: Target):
             raise ImportError(f"no such file: {target.path}")
         mod_name = f"optas_user_{os.path.splitext(os.path.basename(target.path))[0]}"
         spec_obj = importlib.util.spec_from_file_location(mod_name, target.path)
+        if spec_obj is None or spec_obj.loader is None:
+            raise ImportError(f"cannot load {target.path!r} as a Python module")
         module = importlib.util.module_from_spec(spec_obj)
         sys.modules[mod_name] = module
         spec_obj.loader.exec_module(module)
@@ -174,7 +176,7 @@ class HostNode:
         self.LoadManagerResponse = LoadManager._response_class
         self._lock = threading.RLock()  # guards load/unload/plan
         self._stats_lock = threading.Lock()
-        self.manager = None
+        self.manager: Any = None  # an instance of whichever allowlisted class is loaded
         self.manager_spec = ""
         self.kind = ""
         self.hz = 0.0
@@ -213,15 +215,16 @@ class HostNode:
         """The status as a dict (what ``~status`` publishes)."""
         m = self.manager
         with self._stats_lock:
-            out = {"manager": self.manager_spec, "kind": self.kind, "hz": self.hz,
+            out: Dict[str, Any] = {"manager": self.manager_spec, "kind": self.kind, "hz": self.hz,
                    "achieved_hz": round(self.achieved_hz, 2),
                    "cycles": self.cycles, "failures": self.failures, "last_error": self.last_error,
                    "overruns": self.overruns, "waiting_for": self.waiting_for, "streaming": self.streaming,
                    "mean_hz": 0.0, "refused": self.refused, "last_refused": self.last_refused,
                    "allowed": self.allowlist.describe(), "oversize_msgs": dict(self.oversize_msgs),
                    "last_oversize": self.last_oversize}
-            if self.cycles > 1 and self.last_cycle_t > self.first_cycle_t:
-                out["mean_hz"] = round((self.cycles - 1) / (self.last_cycle_t - self.first_cycle_t), 2)
+            first, last = self.first_cycle_t, self.last_cycle_t
+            if self.cycles > 1 and first is not None and last is not None and last > first:
+                out["mean_hz"] = round((self.cycles - 1) / (last - first), 2)
         if m is not None:
             out["num_solves"] = m.num_solves
             out["solver_duration"] = m.get_solver_duration()
@@ -261,13 +264,13 @@ class HostNode:
     def _check_hz(self, hz: Any, what: str, zero_ok: bool) -> float:
         """``hz`` as a float in (0, max_hz] (or 0 when ``zero_ok``), else an error saying whose it is."""
         try:
-            hz = float(hz)
+            rate = float(hz)
         except (TypeError, ValueError):
             raise ValueError(f"{what} hz must be a number, got {hz!r}") from None
-        if not (0.0 < hz <= self.limits.max_hz or (zero_ok and hz == 0.0)):  # also false for NaN
-            raise InputLimitError(f"{what} hz {hz!r} is outside (0, {self.limits.max_hz:g}] Hz"
+        if not (0.0 < rate <= self.limits.max_hz or (zero_ok and rate == 0.0)):  # also false for NaN
+            raise InputLimitError(f"{what} hz {rate!r} is outside (0, {self.limits.max_hz:g}] Hz"
                                   + (" (0: the config's hz, else ~hz)" if zero_ok else ""))
-        return hz
+        return rate
 
     def _rate(self, hz: float, config: Dict[str, Any]) -> float:
         """The rate: the request's ``hz`` (checked already), else the config's ``hz``, else ``~hz``."""

@@ -51,8 +51,11 @@ class Roscore:
         self.host = host
         self.port = int(port) if port else free_port(host)
         self.uri = f"http://{host}:{self.port}"
-        self._tmp = None if ros_home else tempfile.TemporaryDirectory(prefix="optas-ros-home-")
-        self.ros_home = ros_home or self._tmp.name
+        self._tmp: Optional[tempfile.TemporaryDirectory] = None
+        if not ros_home:
+            self._tmp = tempfile.TemporaryDirectory(prefix="optas-ros-home-")
+            ros_home = self._tmp.name
+        self.ros_home = ros_home
         self.env = ros_env(self.uri, self.ros_home, host)
         self.log = log
         self.proc: Optional[subprocess.Popen] = None

@@ -32,7 +32,7 @@ import os
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class PyBulletRobot:
         self.joint_indices: List[int] = list(self.index.values())
         self._torque_mode = False
 
-    def reset(self, positions: Sequence[float]) -> None:
+    def reset(self, positions: Union[Sequence[float], np.ndarray]) -> None:
         """Put the joints at ``positions`` (joint order), at rest, and hold them there."""
         for j, q in zip(self.joint_indices, positions):
             self.pb.resetJointState(self.body, j, float(q), 0.0, physicsClientId=self.client)

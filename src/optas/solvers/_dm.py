@@ -61,7 +61,7 @@ def fast_path_works() -> bool:
             return False
         source = np.array([4.0, 5.0, -6.0])
         ctypes.memmove(begin, source.ctypes.data, 24)
-        return fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp
+        return bool(fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp)
     except Exception:
         return False
 

@@ -15,7 +15,7 @@ densifying through CasADi.
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -32,18 +32,18 @@ class SparsityPattern:
         self.rows = self.indices
         self.cols = np.repeat(np.arange(self.shape[1], dtype=np.int64), np.diff(self.indptr))
 
-    def csc(self, data: np.ndarray):
+    def csc(self, data: np.ndarray) -> Any:
         """A ``scipy.sparse.csc_matrix`` with this pattern (explicit zeros kept, so the structure is fixed)."""
         import scipy.sparse as sps
 
         return sps.csc_matrix((np.array(data, dtype=float), self.indices.copy(), self.indptr.copy()),
                               shape=self.shape)
 
-    def csr(self, data: np.ndarray):
+    def csr(self, data: np.ndarray) -> Any:
         """A ``scipy.sparse.csr_matrix`` with this pattern."""
         return self.csc(data).tocsr()
 
-    def dense(self, data: np.ndarray, out: np.ndarray = None) -> np.ndarray:
+    def dense(self, data: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
         """Scatter ``data`` into a dense array (``out`` reused when given)."""
         if out is None:
             out = np.zeros(self.shape)
@@ -81,11 +81,11 @@ class BufferedFunction:
         self.patterns: List[SparsityPattern] = [SparsityPattern(fn.sparsity_out(j)) for j in range(fn.n_out())]
         self._buffer, self._trigger = fn.buffer()
         for i, a in enumerate(self.inputs):
-            self._buffer.set_arg(i, memoryview(a))
+            self._buffer.set_arg(i, memoryview(a))  # type: ignore[arg-type]  # NumPy's stubs: a buffer on 3.12+
         for j, a in enumerate(self.outputs):
-            self._buffer.set_res(j, memoryview(a))
+            self._buffer.set_res(j, memoryview(a))  # type: ignore[arg-type]
 
-    def __call__(self, *args: Sequence[float]) -> List[np.ndarray]:
+    def __call__(self, *args: Union[np.ndarray, Sequence[float], None]) -> List[np.ndarray]:
         """Copy ``args`` (``None`` keeps the current content) into the inputs, evaluate, return the outputs.
 
         The returned arrays are the internal buffers: copy them if they must
@@ -104,11 +104,11 @@ class BufferedFunction:
         their previous values), so every caller that can fail must read it.
         """
         self._trigger()
-        return self._buffer.ret()
+        return cast(int, self._buffer.ret())
 
     def stats(self) -> dict:
         """The function's statistics of the last evaluation (a plugin's ``return_status``, ``iter_count``, ...)."""
-        return self._buffer.stats()
+        return cast(dict, self._buffer.stats())
 
 
 def _bindable(a: np.ndarray, size: int, name: str) -> np.ndarray:

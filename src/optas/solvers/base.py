@@ -29,7 +29,7 @@ import functools
 import math
 import time
 import warnings
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -47,7 +47,7 @@ _CONFLICTS_SHOWN = 3
 
 def _to_array(value, key: str) -> np.ndarray:
     if isinstance(value, cs.DM):
-        return value.full()
+        return cast(np.ndarray, value.full())
     if isinstance(value, (cs.SX, cs.MX)):
         raise TypeError(f"{key!r}: expected numbers, got a symbolic {type(value).__name__}")
     try:
@@ -90,8 +90,8 @@ class Solver(abc.ABC):
                 if outermost:
                     self._in_setup = False
 
-        recorded._records_its_call = True
-        cls.setup = recorded
+        recorded._records_its_call = True  # type: ignore[attr-defined]  # a function attribute
+        cls.setup = recorded  # type: ignore[method-assign]  # the subclass's own setup, wrapped
 
     def __init__(self, optimization: Optimization, error_on_fail: bool = False, feasibility_tol: float = 1e-6):
         self.opt = optimization
@@ -101,11 +101,11 @@ class Solver(abc.ABC):
         self.feasibility_tol = float(feasibility_tol)
         self._check_problem_type()
         nx, np_ = optimization.nx, optimization.np
-        self._x0 = np.zeros(nx)
-        self._p = np.zeros(np_)
+        self._x0: np.ndarray = np.zeros(nx)
+        self._p: np.ndarray = np.zeros(np_)
         self.layout = optimization.layout
         # concat(x, p) of the last solve; the result DMs are read straight out of it
-        self._xp = np.zeros(nx + np_)
+        self._xp: np.ndarray = np.zeros(nx + np_)
         self._result_views = [(label, DMView(cs.Sparsity.dense(*idx.shape), self._xp, idx.ravel(order="F")))
                               for label, idx in self.layout.outputs]
         self._x_opt: Optional[np.ndarray] = None
@@ -232,6 +232,7 @@ class Solver(abc.ABC):
         self._report = None
         conflicts: list = []
         conflict = self._conflict_check() if self._conflict_check is not None else 0.0
+        x: np.ndarray
         if conflict > self.feasibility_tol:
             x = self._x0.copy()
             conflicts = self.opt.describe_bounds_conflicts(self._p, self.feasibility_tol)
@@ -477,7 +478,7 @@ class Solver(abc.ABC):
         if a.ndim == 1:
             a = a[None, :]
         t = np.linspace(0.0, float(T), a.shape[1])
-        return interp1d(t, a, axis=1, **interp_args)
+        return cast(Callable, interp1d(t, a, axis=1, **interp_args))
 
 
 def qp_unsupported_reason(opt: Optimization) -> Optional[str]:

@@ -15,7 +15,7 @@ import contextlib
 import ctypes
 import os
 import sys
-from typing import Dict, Iterator
+from typing import Dict, Iterator, Mapping
 
 #: options that silence a plugin's per-solve output
 QUIET: Dict[str, dict] = {
@@ -71,7 +71,7 @@ STATUS_NAMES: Dict[str, Dict[int, str]] = {
 NO_ITERATE_WHEN_INFEASIBLE = ("osqp",)
 
 
-def named_status(plugin: str, stats: dict) -> dict:
+def named_status(plugin: str, stats: Mapping) -> Mapping:
     """``stats`` with a numeric ``return_status`` replaced by its meaning (``daqp``: -1 → "primal infeasible")."""
     names = STATUS_NAMES.get(plugin)
     code = stats.get("return_status")

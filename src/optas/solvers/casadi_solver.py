@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -116,7 +116,7 @@ class CasADiSolver(Solver):
             )
         self._bounds = self.opt.bounds_function()
         self._fast = None
-        self._solver = None
+        self._solver: Any = None  # the CasADi plugin (a casadi.Function) without fast=True
         if fast:
             from .fast_path import FastCall
 
@@ -204,8 +204,11 @@ class CasADiSolver(Solver):
             x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
             if self.solver_name in STATUS_NAMES:
                 stats, name = report.stats, self.solver_name
-                report = report._replace(stats=(lambda: named_status(name, stats())) if callable(stats)
-                                         else named_status(name, stats))
+                if callable(stats):
+                    read = stats
+                    report = report._replace(stats=lambda: named_status(name, read()))
+                else:
+                    report = report._replace(stats=named_status(name, stats))
             if not report.converged and self._no_iterate(report.stats):
                 x, report = self._x0.copy(), report._replace(result=SEED)
             self._report = report
@@ -227,7 +230,7 @@ class CasADiSolver(Solver):
         except RuntimeError as e:
             # Raised before solving (numbers it refuses): the plugin's statistics are of an earlier call.
             self._report = BackendReport(False, None, {}, SEED, failure=f"backend error: {_message(e)}")
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         stats = named_status(self.solver_name, dict(self._solver.stats()))
         converged = bool(stats.get("success", False))
         if converged:
@@ -235,10 +238,10 @@ class CasADiSolver(Solver):
             self._lam_g = out["lam_g"] if self._kind == "nlp" else out["lam_a"]
         elif self._no_iterate(stats):
             self._report = BackendReport(False, str(stats.get("return_status", "")), stats, SEED)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         self._report = BackendReport(converged, str(stats.get("return_status", "")), stats,
                                      SOLUTION if converged else LAST_ITERATE)
-        return out["x"].full().ravel()
+        return cast(np.ndarray, out["x"].full().ravel())
 
     def _no_iterate(self, stats) -> bool:
         """True when this plugin's ``x`` of a failed solve is no iterate (see ``NO_ITERATE_WHEN_INFEASIBLE``)."""

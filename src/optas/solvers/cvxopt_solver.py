@@ -13,7 +13,7 @@ so there is nothing to update in place or warm start.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -68,7 +68,7 @@ class CVXOPTSolver(Solver):
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
-        return self._x0.copy()
+        return cast(np.ndarray, self._x0.copy())
 
     def _solve(self) -> np.ndarray:
         cvx = self._cvxopt
@@ -115,7 +115,7 @@ class CVXOPTSolver(Solver):
         x = sol["x"]
         if x is None:
             self._report = BackendReport(False, sol["status"], stats, SEED, self.iterations_key)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         self._report = BackendReport(converged, sol["status"], stats, SOLUTION if converged else LAST_ITERATE,
                                      self.iterations_key)
         return np.array(x).flatten()

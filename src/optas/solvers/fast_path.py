@@ -194,6 +194,7 @@ class FastCall:
         return x0.copy(), lam_x0, lam_g0, BackendReport(False, None, {}, SEED, failure=f"backend error: {what}")
 
     def _call_single(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
+        assert self._single is not None  # called only when the loop was compiled
         nx, np_, _, ng = self._sizes
         z = self._single.inputs[0]
         z[:nx] = x0

@@ -10,7 +10,7 @@ makes OSQP refactorise) when they depend on the parameters and have changed.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Dict, Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -67,8 +67,8 @@ class OSQPSolver(Solver):
         osqp = _import_osqp()
         import scipy.sparse  # noqa: F401  (fail early if SciPy is missing)
 
-        user = {_RENAMED_SETTINGS.get(k, k): v for k, v in dict(settings or {}).items()}
-        self._settings = {**_DEFAULT_SETTINGS, "warm_starting": bool(use_warm_start), **user}
+        user: Dict[Any, Any] = {_RENAMED_SETTINGS.get(k, k): v for k, v in dict(settings or {}).items()}
+        self._settings: Dict[str, Any] = {**_DEFAULT_SETTINGS, "warm_starting": bool(use_warm_start), **user}
         self._use_warm_start = bool(use_warm_start)
         self._infinity = float(osqp.constant("OSQP_INFTY"))
         status_enum = getattr(osqp, "SolverStatus", None)
@@ -96,11 +96,11 @@ class OSQPSolver(Solver):
         return self
 
     def _clip(self, v: np.ndarray) -> np.ndarray:
-        return np.clip(v, -self._infinity, self._infinity)
+        return cast(np.ndarray, np.clip(v, -self._infinity, self._infinity))
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
-        return self._x0.copy()
+        return cast(np.ndarray, self._x0.copy())
 
     def _forget_warm_start(self) -> None:
         """Duals of a failed solve are no warm start."""
@@ -132,7 +132,7 @@ class OSQPSolver(Solver):
         # On infeasibility OSQP's x is a certificate (or NaN's bit pattern), not an iterate.
         if r.x is None or not np.all(np.isfinite(r.x)) or "infeasible" in str(info.status).lower():
             self._report = BackendReport(False, info.status, stats, SEED, self.iterations_key)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         if converged:
             self._y = np.array(r.y)
         self._report = BackendReport(converged, info.status, stats, SOLUTION if converged else LAST_ITERATE,

@@ -16,7 +16,7 @@ problem's constraints or bounds is an error at setup.
 
 from __future__ import annotations
 
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -55,7 +55,7 @@ class _CachedEval:
         self.p[:] = p
         self.valid = False
 
-    def at(self, x: np.ndarray):
+    def at(self, x: np.ndarray) -> List[np.ndarray]:
         # Bytes comparison: an optimiser asks for f, ∇f, g and ∂g/∂x at each point, and this
         # check runs for each; np.array_equal costs more than some of those evaluations.
         key = x.tobytes()
@@ -149,13 +149,16 @@ class ScipyMinimizeSolver(Solver):
         return float(self._fg.at(x)[0][0])
 
     def _hess(self, x: np.ndarray) -> np.ndarray:
+        assert self._hess_f is not None  # passed to SciPy only when it exists
         h = self._hess_f.at(x)[0]
         return self._hess_f.bf.patterns[0].dense(h)
 
     def _g(self, x: np.ndarray) -> np.ndarray:
+        assert self._gj is not None  # constraint callbacks exist only with constraints
         return self._gj.at(x)[0]
 
     def _jac(self, x: np.ndarray) -> np.ndarray:
+        assert self._gj is not None
         nz = self._gj.at(x)[1]
         self._J[self._J_pattern.rows, self._J_pattern.cols] = nz
         return self._J
@@ -188,22 +191,25 @@ class ScipyMinimizeSolver(Solver):
 
         opt, nlin = self.opt, self.opt.nlin
         pattern = self._J_pattern
+        gj = self._gj
+        assert gj is not None  # called only with constraints
         cons = []
         if nlin:
             # Linear rows: A = ∂g/∂x (independent of x), b = g(0) - A·0, so lb - b ≤ A x ≤ ub - b.
-            g0, jnz = self._gj.at(np.zeros(opt.nx))
+            g0, jnz = gj.at(np.zeros(opt.nx))
             J = pattern.csr(jnz)
             A, b = J[:nlin], g0[:nlin].copy()
             cons.append(LinearConstraint(A, lbg[:nlin] - b, ubg[:nlin] - b))
         if opt.ng > nlin:
             hg = self._hess_g
+            assert hg is not None  # built for trust-constr with nonlinear rows
             p_len = opt.np
 
             def fun(x):
                 return self._g(x)[nlin:].copy()
 
             def jac(x):
-                return pattern.csr(self._gj.at(x)[1])[nlin:]
+                return pattern.csr(gj.at(x)[1])[nlin:]
 
             def hess(x, v):
                 hg.p[p_len:] = v
@@ -234,6 +240,7 @@ class ScipyMinimizeSolver(Solver):
         if opt.bounded.any():
             kwargs["bounds"] = self._reused("bounds", (lbx, ubx), lambda: Bounds(lbx, ubx))
         if opt.ng:
+            assert self._gj is not None
             self._gj.set_parameters(self._p)
             if self._hess_g is not None:
                 self._hess_g.p[: opt.np] = self._p
@@ -277,4 +284,4 @@ class ScipyMinimizeSolver(Solver):
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
-        return self._x0.copy()
+        return cast(np.ndarray, self._x0.copy())

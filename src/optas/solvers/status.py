@@ -101,6 +101,8 @@ class SolveStatus:
         self.conflicts = tuple(conflicts)
         self._status = status
         self._iterations_key = iterations_key
+        self._stats: Optional[Dict]
+        self._source: Optional[Callable[[], Mapping]]
         if callable(stats):
             self._stats, self._source = None, stats
         else:

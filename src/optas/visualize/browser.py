@@ -15,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-from typing import Optional, Sequence, Union
+from typing import Optional, Sequence, Tuple, Union, cast
 
 import numpy as np
 
@@ -87,7 +87,7 @@ class ViewServer:
         self._poser = link_poser(robot, self._links)
         self._frames = {link: scene.add_frame(f"/robot/{link}", show_axes=False) for link in self._links}
         for i, part in enumerate(self._parts):
-            rgb = tuple(int(round(255 * c)) for c in part.rgba[:3])
+            rgb = cast(Tuple[int, int, int], tuple(int(round(255 * c)) for c in part.rgba[:3]))
             scene.add_mesh_simple(
                 f"/robot/{part.link}/visual_{i}", part.vertices, part.faces, color=rgb,
                 opacity=None if part.rgba[3] >= 1.0 else float(part.rgba[3]),
@@ -129,6 +129,7 @@ class ViewServer:
             @self._slider.on_update
             def _(_event) -> None:
                 if not self._syncing and not self._playing.is_set():
+                    assert self._slider is not None
                     self.set_time(float(self._slider.value))
 
             @self._play_box.on_update
@@ -165,7 +166,7 @@ class ViewServer:
         cam.position = tuple(centre + size * np.array([1.6, 1.3, 0.9]))
         cam.up = (0.0, 0.0, 1.0)
 
-    def set_configuration(self, q: Sequence[float]) -> None:
+    def set_configuration(self, q: Union[Sequence[float], np.ndarray]) -> None:
         """Show the robot at joint positions ``q`` (ndof, in ``robot.actuated_joint_names`` order)."""
         poses = self._poser(q)
         with self.server.atomic():
@@ -178,13 +179,14 @@ class ViewServer:
         """Show the plan at time ``t`` (s), interpolating linearly between its samples."""
         if self.plan is None:
             raise ValueError("this view has no plan; use set_configuration(q)")
+        assert self._Q is not None  # set with the plan
         self._time = float(np.clip(t, self.plan.t[0], self.plan.t[-1]))
         q = np.array([np.interp(self._time, self.plan.t, row) for row in self._Q])
         self.set_configuration(q)
         if self._slider is not None:
             self._syncing = True
             try:
-                self._slider.value = self._time
+                self._slider.value = self._time  # type: ignore[misc]  # viser's setter is not next to its getter
             finally:
                 self._syncing = False
 
@@ -193,6 +195,7 @@ class ViewServer:
         (self._playing.set if on else self._playing.clear)()
 
     def _run(self) -> None:
+        assert self.plan is not None  # the player runs only with a plan
         t0, t1 = float(self.plan.t[0]), float(self.plan.t[-1])
         last = time.perf_counter()
         while not self._stop.is_set():

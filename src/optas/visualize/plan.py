@@ -234,7 +234,7 @@ def write_plan(filename: str, plan: Plan) -> str:
             arrays[f"path_{i}"] = p
         if plan.urdf:
             arrays["urdf"] = np.array(plan.urdf)
-        np.savez(filename, **arrays)
+        np.savez(filename, **arrays)  # type: ignore[arg-type]  # mypy checks **arrays against allow_pickle
     return filename
 
 
@@ -266,6 +266,7 @@ def load_plan(filename: str) -> Plan:
         if t is None:
             t = np.linspace(0.0, 5.0, Q.shape[-1]) if Q.ndim == 2 and Q.shape[-1] > 1 else np.zeros(1)
         obstacles = d.get("obstacles")
-        return Plan(names, t, Q, obstacles if obstacles is not None and np.size(obstacles) else None, paths, urdf)
+        return Plan(names, t, Q, obstacles if obstacles is not None and np.size(obstacles) else np.zeros((0, 4)),
+                    paths, urdf)
     except (ValueError, KeyError, TypeError, OSError) as e:
         raise ValueError(f"plan file {filename!r} is not a valid optas plan: {e}") from None

@@ -18,8 +18,8 @@ def _scene_camera(robot, Q: np.ndarray, obstacles: np.ndarray, paths):
     pts = [T[:3, 3] for i in idx for T in poser(Q[:, i]).values()]
     pts += [o[:3] + s * o[3] for o in obstacles for s in (-1, 1)]
     pts += [p for P in paths.values() for p in P.T]
-    pts = np.array(pts)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    xyz = np.array(pts)
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
     centre = 0.5 * (lo + hi)
     size = max(float(np.linalg.norm(hi - lo)), 0.4)
     return centre + size * np.array([1.3, 1.1, 0.8]), centre

@@ -23,11 +23,12 @@ import sys
 import warnings
 import weakref
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple, cast
 
 import numpy as np
 
 #: Colour (RGBA in [0, 1]) of a visual with no URDF material and no colour in its file.
+RGBA = Tuple[float, float, float, float]
 DEFAULT_RGBA = (0.75, 0.75, 0.78, 1.0)
 
 
@@ -198,7 +199,12 @@ def resolve_mesh_filename(filename: str, urdf_dirname: Optional[str] = None) -> 
 # -------------------------------------------------------------- mesh loading
 
 
-def _visual_rgba(visual) -> Optional[Tuple[float, float, float, float]]:
+def _rgba(values: Any) -> RGBA:
+    """The four floats of a colour given as r, g, b, a values."""
+    return cast(RGBA, tuple(float(c) for c in values))
+
+
+def _visual_rgba(visual) -> Optional[RGBA]:
     """The colour trimesh stored with a sub-mesh (material or per-face colours), or ``None``."""
     kind = getattr(visual, "kind", None)
     if kind == "texture":
@@ -214,7 +220,7 @@ def _visual_rgba(visual) -> Optional[Tuple[float, float, float, float]]:
             try:
                 mean = np.asarray(image.convert("RGBA")).reshape(-1, 4).mean(axis=0) / 255.0
                 tint = np.asarray(color, dtype=float) / 255.0 if color is not None else np.ones(4)
-                return tuple(float(c) for c in np.clip(mean * tint, 0, 1))
+                return _rgba(np.clip(mean * tint, 0, 1))
             except Exception:  # an unreadable texture is not worth failing the draw
                 pass
         if color is None:
@@ -223,10 +229,10 @@ def _visual_rgba(visual) -> Optional[Tuple[float, float, float, float]]:
         c = c / 255.0 if c.max() > 1.0 or c.dtype.kind in "ui" else c
         if c.size == 3:
             c = np.append(c, 1.0)
-        return tuple(float(x) for x in c[:4])
+        return _rgba(c[:4])
     if kind in ("face", "vertex"):
         colors = visual.face_colors if kind == "face" else visual.vertex_colors
-        return tuple(float(x) for x in np.asarray(colors, dtype=float).mean(axis=0) / 255.0)
+        return _rgba(np.asarray(colors, dtype=float).mean(axis=0) / 255.0)
     return None
 
 
@@ -239,7 +245,7 @@ def load_mesh_file(path: str) -> Tuple[Tuple[np.ndarray, np.ndarray, Optional[Tu
     """
     import trimesh
 
-    loaded = trimesh.load(path, force="scene", process=False)
+    loaded = cast(trimesh.Scene, trimesh.load(path, force="scene", process=False))  # force="scene": a Scene
     parts = []
     for node in loaded.graph.nodes_geometry:
         T, geom_name = loaded.graph[node]
@@ -270,17 +276,17 @@ def primitive_mesh(kind: str, dims: Tuple[float, ...]) -> Tuple[np.ndarray, np.n
     return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64)
 
 
-def _material_rgba(urdf, material) -> Optional[Tuple[float, float, float, float]]:
+def _material_rgba(urdf, material) -> Optional[RGBA]:
     if material is None:
         return None
     color = getattr(material, "color", None)
     if color is not None and color.rgba is not None:
-        return tuple(float(c) for c in color.rgba)
+        return _rgba(color.rgba)
     name = getattr(material, "name", None)
     if name:
         for m in getattr(urdf, "materials", None) or []:
             if m.name == name and getattr(m, "color", None) is not None and m.color.rgba is not None:
-                return tuple(float(c) for c in m.color.rgba)
+                return _rgba(m.color.rgba)
     return None
 
 
@@ -330,7 +336,8 @@ def robot_visual_parts(robot, links: Optional[Sequence[str]] = None) -> List[Vis
                     scale = np.repeat(scale, 3)
                 for i, (V, F, file_rgba) in enumerate(sub):
                     rgba = urdf_rgba or file_rgba or DEFAULT_RGBA
-                    parts.append(VisualPart(link.name, T, V * scale, F, tuple(rgba), path, (path, i, tuple(scale))))
+                    parts.append(VisualPart(link.name, T, V * scale, F, cast(RGBA, tuple(rgba)), path,
+                                            (path, i, tuple(scale))))
             elif kind in ("box", "cylinder", "sphere"):
                 if kind == "box":
                     dims = tuple(float(s) for s in geometry.size)
@@ -339,7 +346,8 @@ def robot_visual_parts(robot, links: Optional[Sequence[str]] = None) -> List[Vis
                 else:
                     dims = (float(geometry.radius),)
                 V, F = primitive_mesh(kind, dims)
-                parts.append(VisualPart(link.name, T, V, F, tuple(urdf_rgba or DEFAULT_RGBA), kind, (kind, dims)))
+                parts.append(VisualPart(link.name, T, V, F, cast(RGBA, tuple(urdf_rgba or DEFAULT_RGBA)), kind,
+                                        (kind, dims)))
             else:
                 warnings.warn(f"link {link.name!r}: visual geometry {type(geometry).__name__} is not drawn",
                               MeshNotFoundWarning, stacklevel=2)
@@ -386,7 +394,8 @@ def link_poser(robot, links: Sequence[str]) -> LinkPoser:
     per_robot = _POSERS.setdefault(robot, {})
     if key not in per_robot:
         per_robot[key] = LinkPoser(robot, links)
-    return per_robot[key]
+    poser: LinkPoser = per_robot[key]
+    return poser
 
 
 def check_links(robot, names: Sequence[str], what: str = "link") -> None:

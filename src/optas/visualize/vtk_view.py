@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Any, Dict, List, Optional, Sequence, Union, cast
 
 import numpy as np
 
@@ -58,7 +58,7 @@ def _import_vtk(offscreen: bool):
     class _V:
         pass
 
-    v = _V()
+    v: Any = _V()  # a namespace: its attributes are set below
     for mod in (vtkCommonCore, vtkCommonDataModel, vtkCommonTransforms, vtkFiltersCore, vtkFiltersSources,
                 vtkIOGeometry, vtkIOImage, vtkRenderingCore, vtkmodules.vtkRenderingFreeType,
                 vtkmodules.vtkInteractionStyle):
@@ -82,9 +82,9 @@ def _rotation(orientation, euler_seq: str = "xyz", euler_degrees: bool = False) 
 
     o = _vec(orientation)
     if o.size == 4:
-        return Rotation.from_quat(o).as_matrix()
+        return cast(np.ndarray, Rotation.from_quat(o).as_matrix())
     if o.size == 3:
-        return Rotation.from_euler(euler_seq, o, degrees=euler_degrees).as_matrix()
+        return cast(np.ndarray, Rotation.from_euler(euler_seq, o, degrees=euler_degrees).as_matrix())
     raise ValueError(f"orientation must be a quaternion [x, y, z, w] (4) or Euler angles (3), got {o.size} entries")
 
 
@@ -107,7 +107,7 @@ def alphas_from_spec(alpha_spec: Optional[Dict], n: int) -> List[float]:
     if style == "none":
         return [1.0] * n
     if style == "A":
-        return np.linspace(spec.get("alpha_min", 0.1), spec.get("alpha_max", 1.0), n).tolist()
+        return cast(List[float], np.linspace(spec.get("alpha_min", 0.1), spec.get("alpha_max", 1.0), n).tolist())
     if style == "B":
         return [spec.get("alpha_min", 0.1)] * (n - 1) + [spec.get("alpha_max", 1.0)]
     if style == "C":
@@ -170,7 +170,7 @@ class Visualizer:
         self.camera.SetPosition(*_vec(camera_position, 3, "camera_position"))
         self.camera.SetFocalPoint(*_vec(camera_focal_point, 3, "camera_focal_point"))
         self.camera.SetViewUp(*_vec(camera_view_up, 3, "camera_view_up"))
-        self.iren = None
+        self.iren: Any = None  # the vtkRenderWindowInteractor, once shown on screen
         self.quit_after_delay = quit_after_delay
         self.actors: List = []
         self.animate_callbacks: List[_Animation] = []
@@ -479,7 +479,8 @@ class Visualizer:
         key = (id(robot_model), tuple(robot_model.link_names), None if links is None else tuple(links))
         if key not in cache:
             cache[key] = (robot_model, robot_visual_parts(robot_model, links))  # keep the model alive
-        return cache[key][1]
+        parts: List[VisualPart] = cache[key][1]
+        return parts
 
     def _part_actor(self, part: VisualPart, T_world_link: np.ndarray, alpha: float, rgb=None):
         key = part.key or (id(part),)
