@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.optas-installed
 
-.PHONY: setup system-deps demo test bench docs wheel-check clean
+.PHONY: setup system-deps demo test lint bench docs wheel-check clean
 
 system-deps:
 	bash scripts/system-deps.sh
@@ -25,6 +25,11 @@ demo: $(STAMP)
 
 test: system-deps $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+
+# Lint (ruff: pyproject's [tool.ruff]) and type-check (mypy: [tool.mypy]); no formatter.
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks scripts examples
+	$(BIN)/mypy src/optas
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
