@@ -39,7 +39,7 @@ problem is built, and only parameter-dependent entries cost symbolic terms.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -112,7 +112,7 @@ class StandardBounds:
         lo, up = np.full(nx, -np.inf), np.full(nx, np.inf)
         sym_lo: Dict[int, List[cs.SX]] = {}
         sym_up: Dict[int, List[cs.SX]] = {}
-        fixed: Dict[int, List[object]] = {}  # entry → its fixed values (floats or SX), first one wins
+        fixed: Dict[int, List[Union[float, cs.SX]]] = {}  # entry → its fixed values (floats or SX), first one wins
         exempt = np.zeros(nx, dtype=bool)
         self.bounded = np.zeros(nx, dtype=bool)
         for c in self._blocks:
@@ -131,7 +131,8 @@ class StandardBounds:
         both = np.isfinite(lo) & np.isfinite(up) & ~np.isin(np.arange(nx), list(fixed))
         crossed = both & (lo > up)
         if crossed.any():
-            worst = max(worst, float(np.max((lo - up)[crossed] / np.maximum(1.0, np.minimum(abs(lo), abs(up))[crossed]))))
+            worst = max(worst, float(np.max((lo - up)[crossed]
+                                            / np.maximum(1.0, np.minimum(abs(lo), abs(up))[crossed]))))
             up = np.where(crossed, lo, up)
         lbx = _bounds_vector(lo, sym_lo, cs.fmax)
         ubx = _bounds_vector(up, sym_up, cs.fmin)
@@ -210,7 +211,8 @@ class StandardBounds:
                     for r, (l_r, u_r) in enumerate(zip(_entries(lb), _entries(ub))):
                         if _is_num(l_r) and _is_num(u_r):
                             if float(l_r) > float(u_r):
-                                worst = max(worst, (float(l_r) - float(u_r)) / max(1.0, min(abs(float(l_r)), abs(float(u_r)))))
+                                worst = max(worst, (float(l_r) - float(u_r))
+                                            / max(1.0, min(abs(float(l_r)), abs(float(u_r)))))
                                 ub[r] = float(l_r)
                             continue
                         if (_is_num(l_r) and float(l_r) == -np.inf) or (_is_num(u_r) and float(u_r) == np.inf):
@@ -319,10 +321,10 @@ def _is_num(v) -> bool:
     return isinstance(v, float)
 
 
-def _entries(v: cs.SX) -> List[object]:
+def _entries(v: cs.SX) -> List[Union[float, cs.SX]]:
     """The entries of a column: floats where constant, SX scalars where they depend on parameters."""
     if v.is_constant():
-        return np.asarray(cs.evalf(v)).ravel().tolist()
+        return cast(List[Union[float, cs.SX]], np.asarray(cs.evalf(v)).ravel().tolist())
     return [float(e) if e.is_constant() else e for e in cs.vertsplit(cs.densify(v))]
 
 

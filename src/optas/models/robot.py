@@ -8,22 +8,23 @@ radians. "Global" quantities are expressed in the frame of the root link; a
 
 from __future__ import annotations
 
-import copy
-import os
 import pathlib
 import warnings
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import TYPE_CHECKING, Dict, List, Optional, Sequence, Tuple, cast
 
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ShapeError, UnknownNameError, URDFError, closest_names, unknown_name
+from ..exceptions import ShapeError, UnknownNameError, closest_names, unknown_name
 from ..linalg import det
 from ..spatialmath import ArrayType, CasADiArrayType
-from .kinematic_tree import KinematicTree, build_tree, origin_matrix
+from .kinematic_tree import KinematicTree, build_tree
 from .kinematics import TreeKinematics, quat_conj, quat_mul
 from .model import Model
 from .urdf_loading import load_urdf
+
+if TYPE_CHECKING:
+    from .dynamics import RigidBodyDynamics
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -85,10 +86,10 @@ class RobotModel(Model):
         self._actuated = [j.name for j in self._tree.joints.values() if j.is_actuated]
         self._kinematics: Optional[TreeKinematics] = None
         self._functions: Dict[tuple, cs.Function] = {}
-        self._dynamics = None
+        self._dynamics: Optional[RigidBodyDynamics] = None
 
-    def _make_dlim(self) -> Dict[int, tuple]:
-        dlim = {
+    def _make_dlim(self) -> Dict[int, Sequence]:
+        dlim: Dict[int, Sequence] = {
             0: (self.lower_optimized_joint_limits, self.upper_optimized_joint_limits),
             1: (-self.velocity_optimized_joint_limits, self.velocity_optimized_joint_limits),
         }
@@ -127,7 +128,7 @@ class RobotModel(Model):
     @property
     def link_names(self) -> List[str]:
         """Every link in URDF order."""
-        return [l.name for l in self._urdf.links]
+        return [link.name for link in self._urdf.links]
 
     @property
     def actuated_joint_names(self) -> List[str]:
@@ -327,7 +328,7 @@ class RobotModel(Model):
         self._tree.check_link(base)
         positions = cs.Function(
             "all_link_positions", [self._kin().q],
-            [cs.horzcat(*(self._relative_position(l, base) for l in self.link_names))],
+            [cs.horzcat(*(self._relative_position(link, base) for link in self.link_names))],
         )
         out = []
         for _ in range(max_tries):
@@ -733,19 +734,19 @@ class PerColumnFunction:
 
     def size1_in(self, i: int) -> int:
         """Rows of input ``i``."""
-        return self.function.size1_in(i)
+        return cast(int, self.function.size1_in(i))
 
     def size1_out(self, i: int) -> int:
         """Rows of output ``i``."""
-        return self.function.size1_out(i)
+        return cast(int, self.function.size1_out(i))
 
     def size2_in(self, i: int) -> int:
         """Columns of input ``i``."""
-        return self.function.size2_in(i)
+        return cast(int, self.function.size2_in(i))
 
     def size2_out(self, i: int) -> int:
         """Columns of output ``i``."""
-        return self.function.size2_out(i)
+        return cast(int, self.function.size2_out(i))
 
 
 def _axis_key(axis):
@@ -762,8 +763,6 @@ def _deprecated(old: str, new: str):
     """A method ``old`` that warns and forwards to ``new`` (names of the published package's older releases)."""
 
     def method(self, *args, **kwargs):
-        import warnings
-
         warnings.warn(f"RobotModel.{old} is deprecated; use RobotModel.{new}", DeprecationWarning, stacklevel=2)
         return getattr(self, new)(*args, **kwargs)
 
@@ -795,7 +794,7 @@ def _list3(v) -> List[float]:
     a = np.asarray(cs.DM(v).full() if isinstance(v, cs.DM) else v, dtype=float).flatten()
     if a.size != 3:
         raise ShapeError(f"expected 3 values, got {a.size}")
-    return a.tolist()
+    return cast(List[float], a.tolist())
 
 
 def _safe(label: str) -> str:
@@ -820,7 +819,8 @@ def _add_floating_base(urdf) -> None:
         child = root if i == len(chain) - 1 else f"floating_base_{label}_link"
         if child != root:
             urdf.add_link(ULink(name=child))
-        limit = JointLimit(lower=-np.inf, upper=np.inf, effort=np.inf, velocity=np.inf) if jtype == "prismatic" else None
+        limit = (JointLimit(lower=-np.inf, upper=np.inf, effort=np.inf, velocity=np.inf) if jtype == "prismatic"
+                 else None)
         urdf.add_joint(UJoint(name=f"floating_base_{label}", parent=parent, child=child, joint_type=jtype,
                               axis=axis, origin=Pose(xyz=[0, 0, 0], rpy=[0, 0, 0]), limit=limit))
         parent = child

@@ -10,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, IO, List, Optional, Union
+from typing import IO, Dict, List, Optional, Union
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -51,8 +51,11 @@ class Roscore:
         self.host = host
         self.port = int(port) if port else free_port(host)
         self.uri = f"http://{host}:{self.port}"
-        self._tmp = None if ros_home else tempfile.TemporaryDirectory(prefix="optas-ros-home-")
-        self.ros_home = ros_home or self._tmp.name
+        self._tmp: Optional[tempfile.TemporaryDirectory] = None
+        if not ros_home:
+            self._tmp = tempfile.TemporaryDirectory(prefix="optas-ros-home-")
+            ros_home = self._tmp.name
+        self.ros_home = ros_home
         self.env = ros_env(self.uri, self.ros_home, host)
         self.log = log
         self.proc: Optional[subprocess.Popen] = None

@@ -32,7 +32,7 @@ import os
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class PyBulletRobot:
         self.joint_indices: List[int] = list(self.index.values())
         self._torque_mode = False
 
-    def reset(self, positions: Sequence[float]) -> None:
+    def reset(self, positions: Union[Sequence[float], np.ndarray]) -> None:
         """Put the joints at ``positions`` (joint order), at rest, and hold them there."""
         for j, q in zip(self.joint_indices, positions):
             self.pb.resetJointState(self.body, j, float(q), 0.0, physicsClientId=self.client)
@@ -154,7 +154,8 @@ class SimulatorNode:
         if isinstance(initial_positions, dict):
             unknown = [k for k in initial_positions if k not in self.robot.index]
             if unknown:
-                raise ValueError(f"~initial_positions names unknown joint(s) {unknown}; joints: {self.robot.joint_names}")
+                raise ValueError(f"~initial_positions names unknown joint(s) {unknown}; "
+                                 f"joints: {self.robot.joint_names}")
             for k, v in initial_positions.items():
                 q0[self.robot.joint_names.index(k)] = float(v)
         elif initial_positions:

@@ -38,7 +38,7 @@ def _nonzeros_address(dm: cs.DM) -> int:
     return _U64.from_address(int(dm.this) + _BEGIN).value
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def fast_path_works() -> bool:
     """True when a ``DM``'s nonzeros are where :class:`DMView` writes them (checked once)."""
     if _WORD != 8 or not hasattr(cs._casadi, "DM_swiginit"):
@@ -61,7 +61,7 @@ def fast_path_works() -> bool:
             return False
         source = np.array([4.0, 5.0, -6.0])
         ctypes.memmove(begin, source.ctypes.data, 24)
-        return fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp
+        return bool(fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp)
     except Exception:
         return False
 

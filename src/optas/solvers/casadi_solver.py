@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -10,8 +10,14 @@ import numpy as np
 from ..exceptions import ProblemTypeError, SolverNotAvailableError
 from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
-from .casadi_options import (NO_ITERATE_WHEN_INFEASIBLE, STATUS_NAMES, merge_under, named_status,
-                             native_stdout_silenced, plugin_options)
+from .casadi_options import (
+    NO_ITERATE_WHEN_INFEASIBLE,
+    STATUS_NAMES,
+    merge_under,
+    named_status,
+    native_stdout_silenced,
+    plugin_options,
+)
 from .fast_path import _message
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 
@@ -65,7 +71,8 @@ class CasADiSolver(Solver):
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
-                constraints (OSQP: ``eps`` 1e-8), and what a plugin needs to run here. ``error_on_fail: True`` here means the same as the solver's own
+                constraints (OSQP: ``eps`` 1e-8), and what a plugin needs to run here.
+                ``error_on_fail: True`` here means the same as the solver's own
                 ``error_on_fail``: a failed solve raises :class:`~optas.exceptions.SolveError`.
             warm_start_duals: start each solve from the previous successful solve's multipliers
                 (primal start: the seed from :meth:`reset_initial_seed`).
@@ -119,7 +126,7 @@ class CasADiSolver(Solver):
             )
         self._bounds = self.opt.bounds_function()
         self._fast = None
-        self._solver = None
+        self._solver: Any = None  # the CasADi plugin (a casadi.Function) without fast=True
         if fast:
             from .fast_path import FastCall
 
@@ -192,7 +199,8 @@ class CasADiSolver(Solver):
                 reason = (f"QP plugin {name!r} cannot take the integer variables of this mixed-integer "
                           f"{'LP' if H_is_zero else 'QP'}; use 'bonmin'"
                           + (f" or {', '.join(map(repr, installed))}" if installed else "")
-                          + (" (installed here: none of " + ", ".join(map(repr, capable)) + ")" if not installed else ""))
+                          + (" (installed here: none of " + ", ".join(map(repr, capable)) + ")"
+                             if not installed else ""))
             options.setdefault("discrete", self.opt.discrete())
         if reason is not None:
             raise ProblemTypeError(reason)
@@ -214,8 +222,11 @@ class CasADiSolver(Solver):
             x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
             if self.solver_name in STATUS_NAMES:
                 stats, name = report.stats, self.solver_name
-                report = report._replace(stats=(lambda: named_status(name, stats())) if callable(stats)
-                                         else named_status(name, stats))
+                if callable(stats):
+                    read = stats
+                    report = report._replace(stats=lambda: named_status(name, read()))
+                else:
+                    report = report._replace(stats=named_status(name, stats))
             if not report.converged and self._no_iterate(report.stats):
                 x, report = self._x0.copy(), report._replace(result=SEED)
             self._report = report
@@ -230,13 +241,14 @@ class CasADiSolver(Solver):
             H, h, A, lba, uba = self._qp_data(self._p)
             args.update(h=H, g=h, a=A, lba=lba, uba=uba)
         if self._warm_start_duals and self._lam_x is not None:
-            args.update(lam_x0=self._lam_x, **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
+            args.update(lam_x0=self._lam_x,
+                        **({"lam_g0": self._lam_g} if self._kind == "nlp" else {"lam_a0": self._lam_g}))
         try:
             out = self._solver(**args)
         except RuntimeError as e:
             # Raised before solving (numbers it refuses): the plugin's statistics are of an earlier call.
             self._report = BackendReport(False, None, {}, SEED, failure=f"backend error: {_message(e)}")
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         stats = named_status(self.solver_name, dict(self._solver.stats()))
         converged = bool(stats.get("success", False))
         if converged:
@@ -244,10 +256,10 @@ class CasADiSolver(Solver):
             self._lam_g = out["lam_g"] if self._kind == "nlp" else out["lam_a"]
         elif self._no_iterate(stats):
             self._report = BackendReport(False, str(stats.get("return_status", "")), stats, SEED)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         self._report = BackendReport(converged, str(stats.get("return_status", "")), stats,
                                      SOLUTION if converged else LAST_ITERATE)
-        return out["x"].full().ravel()
+        return cast(np.ndarray, out["x"].full().ravel())
 
     def _no_iterate(self, stats) -> bool:
         """True when this plugin's ``x`` of a failed solve is no iterate (see ``NO_ITERATE_WHEN_INFEASIBLE``)."""

@@ -13,7 +13,7 @@ so there is nothing to update in place or warm start.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -59,7 +59,8 @@ class CVXOPTSolver(Solver):
         self._qp_solver = options.pop("solver", None)
         self._options = {**_DEFAULT_OPTIONS, **options}
         H, h, A, lba, uba = self.opt.qp_function(bounds_as_rows=True).call([self.opt.p])
-        self._data = BufferedFunction(cs.Function("cvxopt_data", [self.opt.p], [H, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
+        self._data = BufferedFunction(cs.Function("cvxopt_data", [self.opt.p],
+                                                  [H, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
         self._H_pattern, self._A_pattern = self._data.patterns[0], self._data.patterns[2]
         self._m = A.shape[0]
         self._finish_setup()
@@ -67,7 +68,7 @@ class CVXOPTSolver(Solver):
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
-        return self._x0.copy()
+        return cast(np.ndarray, self._x0.copy())
 
     def _solve(self) -> np.ndarray:
         cvx = self._cvxopt
@@ -114,7 +115,7 @@ class CVXOPTSolver(Solver):
         x = sol["x"]
         if x is None:
             self._report = BackendReport(False, sol["status"], stats, SEED, self.iterations_key)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         self._report = BackendReport(converged, sol["status"], stats, SOLUTION if converged else LAST_ITERATE,
                                      self.iterations_key)
         return np.array(x).flatten()

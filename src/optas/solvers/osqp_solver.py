@@ -10,7 +10,7 @@ makes OSQP refactorise) when they depend on the parameters and have changed.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Dict, Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -61,27 +61,30 @@ class OSQPSolver(Solver):
                 previous successful solve's dual variables; when False every solve is a cold start.
             settings: OSQP settings (``eps_abs``, ``max_iter``, ``verbose``, ...); OSQP 0.6 names
                 ``polish``/``warm_start`` are accepted. Defaults: ``verbose=False``,
-                ``eps_abs=eps_rel=1e-7``, ``polishing=False`` (OSQP 1.x prints on every polished solve), unless given here.
+                ``eps_abs=eps_rel=1e-7``, ``polishing=False`` (OSQP 1.x prints on every polished solve),
+                unless given here.
         """
         osqp = _import_osqp()
         import scipy.sparse  # noqa: F401  (fail early if SciPy is missing)
 
-        user = {_RENAMED_SETTINGS.get(k, k): v for k, v in dict(settings or {}).items()}
-        self._settings = {**_DEFAULT_SETTINGS, "warm_starting": bool(use_warm_start), **user}
+        user: Dict[Any, Any] = {_RENAMED_SETTINGS.get(k, k): v for k, v in dict(settings or {}).items()}
+        self._settings: Dict[str, Any] = {**_DEFAULT_SETTINGS, "warm_starting": bool(use_warm_start), **user}
         self._use_warm_start = bool(use_warm_start)
         self._infinity = float(osqp.constant("OSQP_INFTY"))
         status_enum = getattr(osqp, "SolverStatus", None)
-        self._solved_val = int(status_enum.OSQP_SOLVED) if status_enum is not None else int(osqp.constant("OSQP_SOLVED"))
+        self._solved_val = (int(status_enum.OSQP_SOLVED) if status_enum is not None
+                            else int(osqp.constant("OSQP_SOLVED")))
 
         opt = self.opt
         H, h, A, lba, uba = opt.qp_function(bounds_as_rows=True).call([opt.p])
         P = cs.triu(0.5 * (H + H.T))  # OSQP reads the upper triangle of ½xᵀPx's P
-        self._data = BufferedFunction(cs.Function("osqp_data", [opt.p], [P, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
+        self._data = BufferedFunction(cs.Function("osqp_data", [opt.p],
+                                                  [P, cs.densify(h), A, cs.densify(lba), cs.densify(uba)]))
         self._P_pattern, self._A_pattern = self._data.patterns[0], self._data.patterns[2]
         self._matrices_depend_on_p = bool(opt.np) and bool(cs.depends_on(cs.vertcat(cs.vec(P), cs.vec(A)), opt.p))
         self._m = A.shape[0]
 
-        Px, q, Ax, l, u = (a.copy() for a in self._data(self._p))
+        Px, q, Ax, l, u = (a.copy() for a in self._data(self._p))  # noqa: E741  (OSQP's names: l <= Ax <= u)
         self._Px, self._Ax = Px, Ax
         self._osqp = osqp.OSQP()
         self._osqp.setup(self._P_pattern.csc(Px), q, self._A_pattern.csc(Ax), self._clip(l), self._clip(u),
@@ -93,18 +96,18 @@ class OSQPSolver(Solver):
         return self
 
     def _clip(self, v: np.ndarray) -> np.ndarray:
-        return np.clip(v, -self._infinity, self._infinity)
+        return cast(np.ndarray, np.clip(v, -self._infinity, self._infinity))
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
-        return self._x0.copy()
+        return cast(np.ndarray, self._x0.copy())
 
     def _forget_warm_start(self) -> None:
         """Duals of a failed solve are no warm start."""
         self._y = None
 
     def _solve(self) -> np.ndarray:
-        Px, q, Ax, l, u = self._data(self._p)
+        Px, q, Ax, l, u = self._data(self._p)  # noqa: E741  (OSQP's names: l <= Ax <= u)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(Px)) and np.all(np.isfinite(Ax))):
             return self._fail("numerical error: problem data not finite (NaN or inf in P, q or A at these parameters)")
         update = {"q": q.copy(), "l": self._clip(l), "u": self._clip(u)}
@@ -129,7 +132,7 @@ class OSQPSolver(Solver):
         # On infeasibility OSQP's x is a certificate (or NaN's bit pattern), not an iterate.
         if r.x is None or not np.all(np.isfinite(r.x)) or "infeasible" in str(info.status).lower():
             self._report = BackendReport(False, info.status, stats, SEED, self.iterations_key)
-            return self._x0.copy()
+            return cast(np.ndarray, self._x0.copy())
         if converged:
             self._y = np.array(r.y)
         self._report = BackendReport(converged, info.status, stats, SOLUTION if converged else LAST_ITERATE,

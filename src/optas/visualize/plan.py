@@ -20,7 +20,7 @@ import json
 import os
 import warnings
 from dataclasses import dataclass, field
-from typing import Dict, List, Mapping, Optional, Sequence, Union
+from typing import Dict, List, Mapping, Optional
 
 import numpy as np
 
@@ -31,7 +31,8 @@ def _array(x, what: str) -> np.ndarray:
     try:
         return np.array(x, dtype=float)  # casadi.DM converts through __array__
     except Exception as e:
-        raise TypeError(f"{what} must be array-like (list, NumPy array or casadi.DM), got {type(x).__name__}: {e}") from None
+        raise TypeError(f"{what} must be array-like (list, NumPy array or casadi.DM), "
+                        f"got {type(x).__name__}: {e}") from None
 
 
 def normalize_obstacles(obstacles) -> np.ndarray:
@@ -173,7 +174,8 @@ def make_plan(robot_or_joint_names, Q, t=None, duration: Optional[float] = None,
         names = list(robot_or_joint_names)
     else:
         names = robot_or_joint_names.actuated_joint_names
-        if urdf is None and getattr(robot_or_joint_names, "_source", None) and os.path.isfile(str(robot_or_joint_names._source)):
+        if (urdf is None and getattr(robot_or_joint_names, "_source", None)
+                and os.path.isfile(str(robot_or_joint_names._source))):
             urdf = os.path.abspath(str(robot_or_joint_names._source))
     Qa = _array(Q, "Q")
     if Qa.ndim == 1:
@@ -232,7 +234,7 @@ def write_plan(filename: str, plan: Plan) -> str:
             arrays[f"path_{i}"] = p
         if plan.urdf:
             arrays["urdf"] = np.array(plan.urdf)
-        np.savez(filename, **arrays)
+        np.savez(filename, **arrays)  # type: ignore[arg-type]  # mypy checks **arrays against allow_pickle
     return filename
 
 
@@ -264,6 +266,7 @@ def load_plan(filename: str) -> Plan:
         if t is None:
             t = np.linspace(0.0, 5.0, Q.shape[-1]) if Q.ndim == 2 and Q.shape[-1] > 1 else np.zeros(1)
         obstacles = d.get("obstacles")
-        return Plan(names, t, Q, obstacles if obstacles is not None and np.size(obstacles) else None, paths, urdf)
+        return Plan(names, t, Q, obstacles if obstacles is not None and np.size(obstacles) else np.zeros((0, 4)),
+                    paths, urdf)
     except (ValueError, KeyError, TypeError, OSError) as e:
         raise ValueError(f"plan file {filename!r} is not a valid optas plan: {e}") from None

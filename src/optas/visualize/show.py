@@ -18,8 +18,8 @@ def _scene_camera(robot, Q: np.ndarray, obstacles: np.ndarray, paths):
     pts = [T[:3, 3] for i in idx for T in poser(Q[:, i]).values()]
     pts += [o[:3] + s * o[3] for o in obstacles for s in (-1, 1)]
     pts += [p for P in paths.values() for p in P.T]
-    pts = np.array(pts)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    xyz = np.array(pts)
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
     centre = 0.5 * (lo + hi)
     size = max(float(np.linalg.norm(hi - lo)), 0.4)
     return centre + size * np.array([1.3, 1.1, 0.8]), centre
@@ -63,8 +63,9 @@ def _skeleton(vis, robot, q) -> None:
     from .urdf_visuals import link_poser
 
     urdf = robot.get_urdf()
-    bare = {l.name for l in urdf.links if not getattr(l, "visuals", None) and getattr(l, "visual", None) is None}
-    missing = {l.name for l in urdf.links for v in (getattr(l, "visuals", None) or [])
+    bare = {link.name for link in urdf.links
+            if not getattr(link, "visuals", None) and getattr(link, "visual", None) is None}
+    missing = {link.name for link in urdf.links for v in (getattr(link, "visuals", None) or [])
                if getattr(getattr(v, "geometry", None), "filename", None) and not _mesh_found(robot, v)}
     without = bare | missing
     if not without:
