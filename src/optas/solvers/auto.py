@@ -10,9 +10,12 @@ what it is for. User options passed with ``"auto"`` go over the rule's.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Dict, Tuple
+from typing import TYPE_CHECKING, Callable, Dict, Tuple
 
 from ..codegen import find_compiler
+
+if TYPE_CHECKING:
+    from ..optimization import Optimization
 
 
 @dataclass(frozen=True)
@@ -54,7 +57,7 @@ class Shape:
     stages: int
 
 
-def shape_of(opt) -> Shape:
+def shape_of(opt: Optimization) -> Shape:
     """The :class:`Shape` of a built problem."""
     if opt.has_discrete_variables:
         kind = "minlp"
@@ -92,7 +95,7 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
 )
 
 
-def choose(opt) -> Choice:
+def choose(opt: Optimization) -> Choice:
     """The configuration for ``opt`` (see :data:`RULES`); ``compile`` only where a C compiler exists."""
     shape = shape_of(opt)
     for test, choice in RULES:
