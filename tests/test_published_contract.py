@@ -180,3 +180,73 @@ def test_base_frame(kuka):
     assert robot.get_root_link() == "world" and robot.ndof == 7
     np.testing.assert_allclose(robot.get_global_link_position(EE, Q0).full().ravel(),
                                [0.591366451, 0.829063821, 1.132424433], atol=1e-8)  # published
+
+
+# ----------------------------------------------------------------------------- solvers
+# Observed on pyoptas 1.0.7: evaluate_cost returns a 1×1 DM, evaluate_cost_terms a list of DMs in
+# term order, violated_constraints four lists with one entry per block (label, ctype, diff,
+# pattern = diff ≥ 0), ScipyMinimizeSolver.stats() scipy's OptimizeResult, solver.opt_type the
+# problem class, solver.x0 / solver.p the stacked DMs; an unknown CasADi plugin is a ValueError,
+# a QP solver given an NLP an AssertionError.
+
+
+def _small_qp():
+    import optas
+
+    b = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
+    y = b.get_model_state("m", 0)
+    c = b.add_parameter("c", 2)
+    b.add_cost_term("track", optas.sumsqr(y - c))
+    b.add_cost_term("reg", 0.5 * optas.sumsqr(y))
+    b.add_equality_constraint("sum", y[0] + y[1], 1.0)
+    b.add_leq_inequality_constraint("cap", y[0], 0.8)
+    return b.build()
+
+
+def test_solver_evaluation_helpers_return_what_the_published_package_returns():
+    import casadi as cs
+    import numpy as np
+
+    import optas
+
+    opt = _small_qp()
+    s = optas.CVXOPTSolver(opt).setup()
+    x, p = {"m/y/x": [0.5, 0.5]}, {"c": [1.0, 0.0]}  # the published package ignores "m/y" here
+    cost = s.evaluate_cost(x, p)
+    assert isinstance(cost, cs.DM) and float(cost) == 0.25 + 0.25 + 0.25  # (−0.5)² + 0.5² + ½·0.5
+    terms = s.evaluate_cost_terms(x, p)
+    assert isinstance(terms, list) and all(isinstance(t, cs.DM) for t in terms)
+    assert [float(t) for t in terms] == [0.5, 0.25]
+    lin_eq, eq, lin_ineq, ineq = s.violated_constraints(x, p)
+    assert [(c.label, c.ctype) for c in lin_eq] == [("sum", "lin_eq")] and eq == [] and ineq == []
+    assert [(c.label, c.ctype) for c in lin_ineq] == [("cap", "lin_ineq")]
+    np.testing.assert_allclose(lin_ineq[0].diff.full().ravel(), [0.3])  # 0.8 − 0.5 ≥ 0
+    assert float(lin_ineq[0].pattern) == 1.0
+    assert s.opt_type is type(opt) and s.opt_type.__name__ == "QuadraticCostLinearConstraints"
+    s.reset_initial_seed({"m/y/x": [0.1, 0.2]})
+    s.reset_parameters(p)
+    assert isinstance(s.x0, cs.DM) and s.x0.full().ravel().tolist() == [0.1, 0.2]
+    assert s.p.full().ravel().tolist() == [1.0, 0.0]
+
+
+def test_scipy_stats_is_an_optimize_result_and_errors_keep_the_published_classes():
+    import pytest
+    from scipy.optimize import OptimizeResult
+
+    import optas
+
+    opt = _small_qp()
+    s = optas.ScipyMinimizeSolver(opt).setup("SLSQP")
+    s.reset_parameters({"c": [1.0, 0.0]})
+    s.solve()
+    st = s.stats()
+    assert isinstance(st, OptimizeResult) and st.success and st.x.shape == (2,) and st.nit >= 1
+    with pytest.raises(ValueError):
+        optas.CasADiSolver(opt).setup("no_such_plugin")
+    with pytest.raises(TypeError):
+        optas.ScipyMinimizeSolver(opt).setup("no_such_method")
+    b = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 1))
+    y = b.get_model_state("m", 0)
+    b.add_cost_term("c", y[0] ** 4)
+    with pytest.raises(AssertionError):
+        optas.OSQPSolver(b.build()).setup(True)

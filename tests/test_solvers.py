@@ -277,7 +277,8 @@ def test_battery_reaches_known_optimum(case_name: str, solver_name: str):
     np.testing.assert_allclose(x, case.x, atol=spec.tol * 10, rtol=0)
     assert abs(solver.evaluate_cost(out) - case.f) < spec.tol * 10
     # the solution is feasible by the problem's own report
-    assert not any(solver.violated_constraints(out, tol=1e-4 if spec.tol < 1e-4 else 1e-3))
+    checks = solver.violated_constraints(out, tol=1e-4 if spec.tol < 1e-4 else 1e-3)
+    assert not any(c.violated for group in checks for c in group)
 
 
 def test_battery_covers_every_installed_plugin():

@@ -259,20 +259,29 @@ def test_task_model_state_names_are_accepted_and_returned():
 # ----------------------------------------------------------------------------- evaluation helpers
 
 
-def test_violated_constraints_reports_only_violations_with_amounts():
+def violations(group):
+    return [v for check in group for v in check.violations]
+
+
+def test_violated_constraints_checks_every_block_and_names_the_violated_rows_with_amounts():
     from test_solvers import qp_eq_ineq
 
     opt = qp_eq_ineq()
     s = optas.CasADiSolver(opt).setup("qpoases", {"printLevel": "none"})
     lin_eq, nl_eq, lin_ineq, nl_ineq = s.violated_constraints({"x": [0.0, 0.0, 0.0]}, {"c": [2, 1, 0]})
-    assert [(v.label, round(v.amount, 9)) for v in lin_eq] == [("sum", 1.0)]
-    assert [(v.label, round(v.amount, 9)) for v in lin_ineq] == [("x2_lo", 0.1)]
+    # one check per block of each kind, as the published package lists them
+    assert [c.label for c in lin_eq] == ["sum"] and [c.ctype for c in lin_ineq] == ["lin_ineq"] * len(lin_ineq)
+    assert [(v.label, round(v.amount, 9)) for v in violations(lin_eq)] == [("sum", 1.0)]
+    assert [(v.label, round(v.amount, 9)) for v in violations(lin_ineq)] == [("x2_lo", 0.1)]
     assert nl_eq == [] and nl_ineq == []
+    sum_check = lin_eq[0]
+    np.testing.assert_allclose(sum_check.diff.full().ravel(), [-1.0])  # g − b = 0 − 1
     # an equality is measured by |residual| from either side; a tolerance hides round-off
     lin_eq, _, lin_ineq, _ = s.violated_constraints({"x": [1.0, 0.2, 0.1 - 1e-9]}, {"c": [2, 1, 0]})
-    assert [v.label for v in lin_eq] == ["sum"] and lin_eq[0].amount == pytest.approx(0.3)
-    assert [v.label for v in lin_ineq] == ["diff"]  # 1 − 0.2 = 0.8 > 0.2; x2 is within tolerance
-    assert lin_ineq[0].amount == pytest.approx(0.6)
+    assert [v.label for v in violations(lin_eq)] == ["sum"] and violations(lin_eq)[0].amount == pytest.approx(0.3)
+    assert [v.label for v in violations(lin_ineq)] == ["diff"]  # 1 − 0.2 = 0.8 > 0.2; x2 within tolerance
+    assert violations(lin_ineq)[0].amount == pytest.approx(0.6)
+    assert [c.label for c in lin_ineq if c.violated] == ["diff"]
 
 
 def test_evaluate_cost_and_terms_by_name():
@@ -281,8 +290,11 @@ def test_evaluate_cost_and_terms_by_name():
     s = optas.OSQPSolver(unconstrained_qp()).setup()
     p = {"c": [1.0, -2.0, 0.5]}
     terms = s.evaluate_cost_terms({"x": [2.0, -2.0, 0.5]}, p)
-    assert terms == {"quad": pytest.approx(4.0), "const": pytest.approx(3.0)}  # Q[0,0]·1² = 4
-    assert s.evaluate_cost(np.array([2.0, -2.0, 0.5]), p) == pytest.approx(7.0)
+    assert [float(t) for t in terms] == [pytest.approx(4.0), pytest.approx(3.0)]  # in order, as DMs
+    assert terms.as_dict() == {"quad": pytest.approx(4.0), "const": pytest.approx(3.0)}  # Q[0,0]·1² = 4
+    assert float(terms["const"]) == pytest.approx(3.0) and isinstance(terms[0], casadi.DM)
+    cost = s.evaluate_cost(np.array([2.0, -2.0, 0.5]), p)
+    assert isinstance(cost, casadi.DM) and float(cost) == pytest.approx(7.0)
     with pytest.raises(UnknownNameError):
         s.evaluate_cost({"nope": 1.0}, p)
 

@@ -29,12 +29,23 @@ class ShapeError(OptasError, ValueError):
     """An array whose shape does not match what was expected."""
 
 
-class ProblemTypeError(OptasError, TypeError):
-    """A solver was given a problem type it cannot solve."""
+class ProblemTypeError(OptasError, TypeError, AssertionError):
+    """A solver was given a problem type it cannot solve.
+
+    Also an ``AssertionError``, which is what the published package raises there.
+    """
 
 
 class SolverNotAvailableError(OptasError, ImportError):
     """A solver plugin or package that is not installed here."""
+
+
+class UnknownSolverError(SolverNotAvailableError, ValueError, TypeError):
+    """A solver or method name that does not exist.
+
+    Also a ``ValueError`` (what the published package raises for an unknown CasADi plugin) and a
+    ``TypeError`` (what it raises for an unknown SciPy method on a constrained problem).
+    """
 
 
 def closest_names(name: str, candidates: Iterable[str], n: int = 3) -> str:

@@ -92,6 +92,36 @@ class Violation:
                 f" (violated by {self.amount:.3g})")
 
 
+@dataclass
+class ConstraintCheck:
+    """One constraint block checked at a point, as :meth:`Solver.violated_constraints` reports it.
+
+    Attributes:
+        label: the block's label.
+        ctype: ``"lin_eq"``, ``"eq"``, ``"lin_ineq"`` or ``"ineq"``.
+        diff: the block in the published package's form at the point (DM): ``g − b`` for an
+            equality, the rows ``g − lb`` and ``ub − g`` of its finite sides (≥ 0 when held) for an
+            inequality.
+        pattern: ``diff ≥ 0`` (DM of 0/1), as the published package gives it.
+        violations: the rows violated by more than the tolerance, with their amounts.
+    """
+
+    label: str
+    ctype: str
+    diff: cs.DM
+    pattern: cs.DM
+    violations: List[Violation]
+
+    @property
+    def violated(self) -> bool:
+        """True when a row is violated by more than the tolerance."""
+        return bool(self.violations)
+
+    def __str__(self) -> str:
+        state = "; ".join(map(str, self.violations)) if self.violations else "holds"
+        return f"{self.label} [{self.ctype}]: {state}"
+
+
 @dataclass(frozen=True)
 class NLPDerivatives:
     """Derivative functions of the standard form, for NLP backends (each built once, cached).
@@ -417,6 +447,14 @@ class Optimization:
                 cs.vertcat(*(c.lb for c in self.constraints)),
                 cs.vertcat(*(c.ub for c in self.constraints))])
         return self._cached("violations", make)
+
+    def published_constraints_function(self) -> cs.Function:
+        """``(x, p) →`` every block in the published package's form (see :attr:`lin_eq_constraints`),
+        in the order lin_eq, eq, lin_ineq, ineq."""
+        def make():
+            outs = [e for container in self._published_layout() for e in container.values()]
+            return cs.Function("published_constraints", [self.x, self.p], outs or [cs.SX(0, 1)])
+        return self._cached("published_constraints", make)
 
     def cost_terms_function(self) -> cs.Function:
         """``(x, p) →`` every cost term, in insertion order."""

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..layout import Slot
-from ..optimization import Optimization, Violation
+from ..optimization import ConstraintCheck, Optimization, Violation
 from ._dm import DMView
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
@@ -309,6 +309,38 @@ class Solver(abc.ABC):
                                                  "feasibility_tol": self.feasibility_tol}, args, kwargs)
 
     @property
+    def opt_type(self) -> type:
+        """The problem's class (``QuadraticCostLinearConstraints``, ...), as in the published package."""
+        return type(self.opt)
+
+    @property
+    def x0(self) -> cs.DM:
+        """The stacked initial seed (nx×1 ``DM``); set it with :meth:`reset_initial_seed` (or assign a
+        stacked vector)."""
+        return cs.DM(self._x0)
+
+    @x0.setter
+    def x0(self, value) -> None:
+        self._x0[:] = self._stacked(value, self.opt.nx, "x0")
+
+    @property
+    def p(self) -> cs.DM:
+        """The stacked parameters (np×1 ``DM``); set them with :meth:`reset_parameters` (or assign a
+        stacked vector)."""
+        return cs.DM(self._p)
+
+    @p.setter
+    def p(self, value) -> None:
+        self._p[:] = self._stacked(value, self.opt.np, "p")
+
+    @staticmethod
+    def _stacked(value, size: int, what: str) -> np.ndarray:
+        a = _to_array(value, what).ravel()
+        if a.size != size:
+            raise ShapeError(f"{what}: expected a stacked vector of {size} entries, got {a.size}")
+        return a
+
+    @property
     def status(self) -> Optional[SolveStatus]:
         """The :class:`~optas.solvers.status.SolveStatus` of the last solve (``None`` before the first)."""
         return self._status
@@ -436,36 +468,53 @@ class Solver(abc.ABC):
 
         return vec(x, self.opt.nx, False), vec(p if p is not None else self._p, self.opt.np, True)
 
-    def evaluate_cost(self, x, p=None) -> float:
-        """Cost at ``x`` (stacked vector or result dict) and ``p`` (vector or dict; current parameters by default)."""
+    def evaluate_cost(self, x, p=None) -> cs.DM:
+        """Cost at ``x`` (stacked vector or result dict) and ``p`` (vector or dict; current
+        parameters by default), a 1×1 ``DM`` as the published package returns it."""
         xv, pv = self._vectors(x, p)
-        return float(self.opt.f(xv, pv))
+        return cs.DM(self.opt.f(xv, pv))
 
-    def evaluate_cost_terms(self, x, p=None) -> Dict[str, float]:
-        """Each cost term by name at ``x`` and ``p``."""
+    def evaluate_cost_terms(self, x, p=None) -> "CostTerms":
+        """Each cost term at ``x`` and ``p``: a list of 1×1 ``DM`` in the order the terms were added
+        (as the published package returns it), also indexable by label (``terms["goal"]``)."""
         xv, pv = self._vectors(x, p)
         values = self.opt.cost_terms_function()(xv, pv)
         values = values if isinstance(values, (list, tuple)) else [values]
-        return {label: float(v) for label, v in zip(self.opt.cost_terms, values)}
+        return CostTerms(list(self.opt.cost_terms), [cs.DM(v) for v in values])
 
-    def violated_constraints(self, x, p=None, tol: float = 1e-6) -> List[List[Violation]]:
-        """Constraint rows violated by more than ``tol`` at ``x`` and ``p``.
+    def violated_constraints(self, x, p=None, tol: float = 1e-6) -> Tuple[List[ConstraintCheck], ...]:
+        """Every constraint block checked at ``x`` and ``p``, as the published package reports them.
 
-        Returns four lists: linear equalities, nonlinear equalities, linear
-        inequalities, nonlinear inequalities. Equalities are measured by ``|g − b|``.
+        Returns four lists — linear equalities, nonlinear equalities, linear inequalities,
+        nonlinear inequalities — with one :class:`~optas.optimization.ConstraintCheck` per block
+        (``label``, ``ctype``, ``diff``, ``pattern`` as published), each also holding the rows
+        violated by more than ``tol`` with their amounts (``violations``; an equality is measured
+        by ``|g − b|``) and ``violated``.
         """
         xv, pv = self._vectors(x, p)
         g, lb, ub = (np.asarray(v.full()).flatten() for v in self.opt.violations_function()(xv, pv))
-        groups: List[List[Violation]] = [[], [], [], []]
+        rows: Dict[str, List[Violation]] = {}
         i = 0
         for c in self.opt.constraints:
+            found = rows.setdefault(c.label, [])
             for row in range(c.size):
                 value, lo, up = g[i], lb[i], ub[i]
                 amount = abs(value - lo) if c.is_equality else max(lo - value, value - up, 0.0)
                 if amount > tol:
-                    group = (0 if c.is_linear else 1) if c.is_equality else (2 if c.is_linear else 3)
-                    groups[group].append(Violation(c.label, row, value, lo, up, amount, c.is_equality))
+                    found.append(Violation(c.label, row, value, lo, up, amount, c.is_equality))
                 i += 1
+        diffs = self.opt.published_constraints_function()(xv, pv)
+        diffs = diffs if isinstance(diffs, (list, tuple)) else [diffs]
+        kinds = ("lin_eq", "eq", "lin_ineq", "ineq")
+        containers = (self.opt.lin_eq_constraints, self.opt.eq_constraints, self.opt.lin_ineq_constraints,
+                      self.opt.ineq_constraints)
+        groups: Tuple[List[ConstraintCheck], ...] = ([], [], [], [])
+        k = 0
+        for group, ctype, container in zip(groups, kinds, containers):
+            for label in container:
+                diff = cs.DM(diffs[k])
+                group.append(ConstraintCheck(label, ctype, diff, diff >= 0.0, rows.get(label, [])))
+                k += 1
         return groups
 
     @staticmethod
@@ -521,3 +570,22 @@ def _conflict_text(conflicts: list, amount: float) -> str:
     shown = "; ".join(str(c) for c in conflicts[:_CONFLICTS_SHOWN])
     more = len(conflicts) - _CONFLICTS_SHOWN
     return f"infeasible bounds: {shown}" + (f" (and {more} more)" if more > 0 else "")
+
+
+class CostTerms(list):
+    """Cost terms: a list of 1×1 ``DM`` in the order they were added, also indexable by label."""
+
+    def __init__(self, labels: List[str], values: List[cs.DM]):
+        super().__init__(values)
+        self.labels = list(labels)
+
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            if key not in self.labels:
+                raise unknown_name("cost term", key, self.labels)
+            return list.__getitem__(self, self.labels.index(key))
+        return list.__getitem__(self, key)
+
+    def as_dict(self) -> Dict[str, float]:
+        """``{label: value}`` as floats."""
+        return {label: float(v) for label, v in zip(self.labels, self)}

@@ -7,7 +7,7 @@ from typing import Any, Optional, cast
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ProblemTypeError, SolverNotAvailableError
+from ..exceptions import ProblemTypeError, SolverNotAvailableError, UnknownSolverError
 from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
 from .casadi_options import (
@@ -120,7 +120,7 @@ class CasADiSolver(Solver):
             self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast))
         else:
             plugins = available_plugins()
-            raise SolverNotAvailableError(
+            raise UnknownSolverError(
                 f"unknown CasADi solver {solver_name!r}; installed NLP plugins: {', '.join(plugins['nlp'])}; "
                 f"QP plugins: {', '.join(plugins['qp'])}"
             )

@@ -21,7 +21,7 @@ from typing import Callable, Dict, List, Optional, Tuple, cast
 import casadi as cs
 import numpy as np
 
-from ..exceptions import ProblemTypeError
+from ..exceptions import ProblemTypeError, UnknownSolverError
 from ..optimization import Optimization
 from ._numeric import BufferedFunction
 from .base import Solver
@@ -97,7 +97,8 @@ class ScipyMinimizeSolver(Solver):
         else:
             name = _CANONICAL.get(str(method).lower())
             if name is None:
-                raise ValueError(f"unknown scipy.optimize.minimize method {method!r}; methods: {', '.join(METHODS)}")
+                raise UnknownSolverError(f"unknown scipy.optimize.minimize method {method!r}; methods: "
+                                         f"{', '.join(METHODS)}")
             can_constrain, can_bound = name in CONSTRAINT_METHODS, name in BOUND_METHODS
             uses_grad, uses_hess = name in GRADIENT_METHODS, name in HESSIAN_METHODS
         if opt.ng and not can_constrain:
@@ -261,6 +262,7 @@ class ScipyMinimizeSolver(Solver):
             return self._fail(f"backend error: scipy: {e}")
         self._result = res
         stats = {k: res.get(k) for k in ("success", "status", "message", "nit", "nfev", "njev", "fun") if k in res}
+        stats["scipy_result"] = res
         stats["return_status"] = str(res.get("message", ""))
         converged = bool(res.get("success", False))
         # Some methods (COBYLA, COBYQA, Nelder-Mead on bounds) report success at an infeasible
@@ -281,6 +283,18 @@ class ScipyMinimizeSolver(Solver):
             cached = (key, make())
             self._reuse[what] = cached
         return cached[1]
+
+    def stats(self) -> dict:
+        """The last solve's ``scipy.optimize.OptimizeResult`` (``x``, ``fun``, ``jac``, ``nit``, ...,
+        as the published package returns it), with the solver's verdict over it: ``success``,
+        ``return_status``, ``max_violation``, ``solve_time``, ``result``, ``failure``. An empty
+        ``OptimizeResult`` of those keys when SciPy did not run (e.g. infeasible bounds)."""
+        from scipy.optimize import OptimizeResult
+
+        ours = super().stats()
+        out: dict = OptimizeResult(ours.pop("scipy_result", None) or {})
+        out.update(ours)
+        return out
 
     def _fail(self, failure: str) -> np.ndarray:
         self._report = BackendReport(False, None, {}, SEED, self.iterations_key, failure=failure)
