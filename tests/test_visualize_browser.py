@@ -43,6 +43,7 @@ def screenshot(url: str, out: Path, size=(900, 650), attempts: int = 3, budget_m
 
     errors = []
     for attempt in range(attempts):
+        out.unlink(missing_ok=True)  # a run that writes nothing must never hand back an earlier shot
         with tempfile.TemporaryDirectory() as profile:
             cmd = [chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
                    f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}", url]
@@ -99,8 +100,8 @@ def test_browser_view_shows_the_robot_and_plan(tmp_path):
         view.set_time(1.0)  # the plan is playable: halfway through
         # On a loaded machine the page may not have drawn the scene yet when Chromium's
         # virtual time runs out (a blank white shot): look again with a longer budget.
-        for budget in (6000, 12000, 20000):
-            img = screenshot(view.url, tmp_path / "view.png", budget_ms=budget)
+        for budget in (6000, 12000, 20000, 30000):
+            img = screenshot(view.url, tmp_path / f"view_{budget}.png", budget_ms=budget)
             if orange_pixels(_without_notice(img)) > 300:
                 break
     finally:
