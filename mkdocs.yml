@@ -71,6 +71,8 @@ nav:
       - Dual arm: generated/examples/dual_arm.md
       - Point-mass planner: generated/examples/point_mass_planner.md
       - Point-mass MPC: generated/examples/point_mass_mpc.md
+      - MPC fed its measured state: generated/examples/measured_state_mpc.md
+      - Pose-IK data set: generated/examples/ik_dataset.md
       - Mixed integer: generated/examples/mixed_integer.md
       - Pushing: generated/examples/pushing.md
       - Sphere collision: generated/examples/sphere_collision.md
@@ -85,6 +87,7 @@ nav:
       - Models: api/models.md
       - Shipped robots: api/robots.md
       - Solvers: api/solvers.md
+      - Batch solving: api/batch.md
       - Spatial maths: api/spatialmath.md
       - SXContainer: api/sx_container.md
       - Linear algebra: api/linalg.md

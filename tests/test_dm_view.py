@@ -38,3 +38,22 @@ def test_view_rejects_a_buffer_it_cannot_read_by_address():
         DMView(cs.Sparsity.dense(2, 1), np.arange(4), np.array([0, 1]))
     with pytest.raises(ValueError, match="2 indices for a sparsity with 3 nonzeros"):
         DMView(cs.Sparsity.dense(3, 1), np.zeros(4), np.array([0, 1]))
+
+
+def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
+    import casadi as cs
+    import numpy as np
+
+    from optas.solvers._dm import dense_values, fast_path_works
+
+    assert fast_path_works()  # the layout this CasADi build has
+    rng = np.random.default_rng(0)
+    for shape in [(1, 1), (7, 1), (1, 7), (3, 3), (4, 2)]:
+        value = cs.DM(rng.standard_normal(shape))
+        out = dense_values(value)
+        assert out.shape == shape
+        np.testing.assert_array_equal(out, value.full())  # the reference: CasADi's own conversion
+        out[0, 0] = 99.0
+        assert float(value[0, 0]) != 99.0  # a copy, never a view of the DM's memory
+    assert dense_values(cs.DM.eye(3)) is None  # sparse: the caller converts the ordinary way
+    assert dense_values(cs.DM(2, 2)) is None

@@ -130,6 +130,12 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
             optas.CasADiSolver(opt).setup("sqpmethod", SQP_QUIET),
             "CasADiSolver sqpmethod/qrqp",
         )
+    if name == "auto":
+        try:
+            solver = optas.CasADiSolver(opt).setup("auto")
+        except (ValueError, ImportError, TypeError) as e:  # the published package has no "auto"
+            raise NotAvailable(f"setup('auto') not accepted: {type(e).__name__}: {e}") from e
+        return solver, f"auto: {solver.picked}"
     if name == "fast":
         cfg = fast_config()
         if case is not None and case in cfg:

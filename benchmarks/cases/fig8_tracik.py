@@ -70,24 +70,31 @@ def body(args):
     dt = args.dt
     q = np.deg2rad(C.KUKA_Q0_DEG)
     p0, R0 = ik.fk(q)
+    # TracIK's fastest API: the direct call, with the (constant) target orientation's quaternion
+    # computed once; ik.ik(...) would recompute it from R0 on every call.
+    from trac_ik.trac_ik import pytracik, quaternion_from_matrix
+
+    qw, qx, qy, qz = quaternion_from_matrix(R0)
+    handle = ik._ik_solver
     cycle_s, cpu_s, err, ang, solved = [], [], [], [], []
     for k in range(1, args.cycles + 1):
         t = k * dt
         pt = p0 + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
         c = time.process_time()
         s = time.perf_counter()
-        r = ik.ik(pt, R0, seed_jnt_values=q)
+        r = pytracik.ik(handle, q, pt[0], pt[1], pt[2], qx, qy, qz, qw)
+        found = r[0] >= 0
+        if found:
+            q = np.asarray(r[1:], dtype=float)
         e = time.perf_counter()
         cpu_s.append(time.process_time() - c)
         cycle_s.append(e - s)
-        solved.append(r is not None)
-        if r is not None:
-            q = np.asarray(r, dtype=float)
+        solved.append(bool(found))
         p, R = ik.fk(q)
         err.append(float(np.linalg.norm(p - pt)))
         ang.append(float(math.acos(max(-1.0, min(1.0, (np.trace(R0.T @ R) - 1.0) / 2.0)))))
     return {
-        "solver_desc": f"TracIK Speed timeout={args.timeout} eps={args.epsilon}",
+        "solver_desc": f"TracIK Speed timeout={args.timeout} eps={args.epsilon} (direct call, quaternion once)",
         "build_s": t1 - t0,
         "setup_s": 0.0,
         "cycle_s": cycle_s,

@@ -117,19 +117,24 @@ def track_tracik(urdf: str, base: str, tip: str, q0: np.ndarray, p0: np.ndarray,
     """TracIK on the same targets (full 6-D pose: start orientation kept); ``None`` without pytracik."""
     try:
         from trac_ik import TracIK
+        from trac_ik.trac_ik import pytracik, quaternion_from_matrix
     except ImportError:
         print("note: pytracik is not installed (pip install pytracik); TracIK reference skipped", file=sys.stderr)
         return None
     ik = TracIK(base_link_name=base, tip_link_name=tip, urdf_path=urdf)
     ik.joint_limits = limits  # pytracik 0.0.3 reads this URDF's limits as [0, 0]: set them from the URDF
+    # TracIK's fastest API: the direct call, the (constant) orientation's quaternion computed once
+    qw, qx, qy, qz = quaternion_from_matrix(R0)
+    handle = ik._ik_solver
     q = q0.copy()
     times, qs, ok = np.empty(cycles), np.empty((cycles, q0.size)), np.empty(cycles, bool)
     for k in range(cycles):
+        p = target(p0, (k + 1) * DT)
         s = time.perf_counter()
-        sol = ik.ik(target(p0, (k + 1) * DT), R0, seed_jnt_values=q)
+        r = pytracik.ik(handle, q, p[0], p[1], p[2], qx, qy, qz, qw)
         times[k] = time.perf_counter() - s
-        ok[k] = sol is not None
-        q = np.asarray(sol if sol is not None else q, dtype=float)
+        ok[k] = r[0] >= 0
+        q = np.asarray(r[1:] if ok[k] else q, dtype=float)
         qs[k] = q
     return {"time_s": times, "q": qs, "solved": ok}
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+from typing import Optional
 
 import casadi as cs
 import numpy as np
@@ -106,3 +107,22 @@ class DMView:
         dm = _new_dm(self.sparsity)
         ctypes.memmove(_nonzeros_address(dm), self._address, self._nbytes)
         return dm
+
+
+def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
+    """The values of a dense ``dm`` as a new ``size1 × size2`` array, copied straight from its nonzeros.
+
+    ``None`` when that is not possible (a sparse ``DM``, or :func:`fast_path_works` found another
+    layout); the caller then converts the ordinary way. ``DM.full()`` costs about 5 µs through
+    SWIG; a control loop that passes DM seeds and parameters pays it for every one.
+    """
+    if not fast_path_works():
+        return None
+    m, n = dm.shape
+    begin = _nonzeros_address(dm)
+    nnz = (_U64.from_address(int(dm.this) + _END).value - begin) >> 3
+    if nnz != m * n:
+        return None
+    out = np.empty((m, n), order="F")
+    ctypes.memmove(out.ctypes.data, begin, 8 * nnz)
+    return out

@@ -37,7 +37,7 @@ import numpy as np
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..layout import Slot
 from ..optimization import ConstraintCheck, Optimization, Violation
-from ._dm import DMView
+from ._dm import DMView, dense_values
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
@@ -47,7 +47,8 @@ _CONFLICTS_SHOWN = 3
 
 def _to_array(value, key: str) -> np.ndarray:
     if isinstance(value, cs.DM):
-        return cast(np.ndarray, value.full())
+        fast = dense_values(value)  # DM.full() through SWIG costs several µs per value
+        return fast if fast is not None else cast(np.ndarray, value.full())
     if isinstance(value, (cs.SX, cs.MX)):
         raise TypeError(f"{key!r}: expected numbers, got a symbolic {type(value).__name__}")
     try:
