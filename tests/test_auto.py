@@ -47,6 +47,24 @@ def test_auto_picks_by_kind_and_size_and_solves_like_ipopt(n, nonlinear, discret
         np.testing.assert_allclose(y, np.arange(n) / n, atol=1e-6)
 
 
+def test_a_trajectory_goes_to_ipopt_and_solves_like_it():
+    pm = optas.TaskModel("pm", 2, time_derivs=[0, 1], dlim={1: ([-1.0, -1.0], [1.0, 1.0])})
+    b = optas.OptimizationBuilder(T=10, tasks=pm, derivs_align=True)
+    b.initial_configuration("pm", [0.0, 0.0])
+    b.integrate_model_states("pm", 1, dt=0.1)
+    b.enforce_model_limits("pm", 1)
+    Y = b.get_model_states("pm")
+    b.add_cost_term("goal", optas.sumsqr(Y - np.array([[1.0], [0.5]])) + 0.01 * optas.sumsqr(Y ** 2))
+    opt = b.build()
+    assert shape_of(opt).stages == 10
+    solver = optas.CasADiSolver(opt).setup("auto")
+    assert solver.picked.plugin == "ipopt" and "trajectory" in solver.picked.reason
+    y = solver.solve()["pm/y"].full()
+    ref = optas.CasADiSolver(opt).setup("sqpmethod", {"qpsol": "qrqp", "max_iter": 200})
+    np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-5)
+    assert solver.did_solve()
+
+
 def test_the_rules_are_read_in_order_and_every_problem_gets_one():
     shapes = [shape_of(chain(n, nl)) for n in (3, 60, 900) for nl in (False, True)]
     for s in shapes:

@@ -36,6 +36,45 @@ def timed(fn):
     return out, time.perf_counter() - start
 
 
+def _identity(x):
+    return x
+
+
+def _raw_calls(label: str, engine):
+    """``(submit(i) → handle, finished(handles) → handles, result(handle))`` of the engine's own API."""
+    if label == "processes":
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        pool = engine._pool()
+        return (lambda i: pool.submit(_identity, i)), (lambda hs: wait(hs, return_when=FIRST_COMPLETED)[0]), \
+            (lambda f: f.result())
+    if label == "ray":
+        import ray
+
+        remote = ray.remote(num_cpus=0)(_identity)  # the actors hold every CPU
+        return (lambda i: remote.remote(i)), (lambda hs: ray.wait(list(hs), num_returns=1)[0]), ray.get
+    from distributed import wait as dask_wait
+
+    client = engine.client
+    return (lambda i: client.submit(_identity, i, pure=False)), \
+        (lambda hs: dask_wait(list(hs), return_when="FIRST_COMPLETED")[0]), (lambda f: f.result())
+
+
+def _raw_round_trip(label: str, engine, tasks: int) -> float:
+    """Seconds per task of the engine's own call of a trivial function, with ``2 × workers`` in flight
+    as the engines keep them (the floor under optas's per-task overhead on this machine)."""
+    submit, finished, result = _raw_calls(label, engine)
+    start, pending, n = time.perf_counter(), set(), 0
+    while n < tasks or pending:
+        while n < tasks and len(pending) < 2 * engine.workers:
+            pending.add(submit(n))
+            n += 1
+        for f in finished(pending):
+            result(f)
+            pending.discard(f)
+    return (time.perf_counter() - start) / tasks
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", type=int, default=4000)
@@ -67,9 +106,20 @@ def main(argv=None) -> int:
     X0 = inputs.stack(solver, seeds, n, parameters=False)
     raw = NativeBatch(solver, 1, parallelization="serial")
     raw.solve(X0[:8], P[:8])  # first call builds the map
-    (confirmed, X_raw, _), t_raw = timed(lambda: raw.solve(X0, P))
+    # The raw map and the serial engine, interleaved three times (this machine's speed drifts by
+    # 10 % from run to run): the medians are compared.
+    t_raws, t_serials = [], []
+    for _ in range(3):
+        (confirmed, _, _), t = timed(lambda: raw.solve(X0, P))
+        t_raws.append(t)
+        serial, t = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
+        t_serials.append(t)
+    t_raw, t_serial = float(np.median(t_raws)), float(np.median(t_serials))
     rows.append(("raw native map (one serial call)", n / t_raw, confirmed.mean(), "—"))
+    rows.append(("serial engine", n / t_serial, serial.solved_fraction, serial.stats["builds_per_worker"]))
     report["raw_native_per_s"] = n / t_raw
+    report["serial engine"] = {"per_s": n / t_serial, "solved": serial.solved_fraction}
+    report["serial_vs_raw"] = t_raw / t_serial
 
     def engine_row(label, engine, chunk=None, **kw):
         r, t = timed(lambda: solver.solve_batch(data, seeds, engine=engine, chunk_size=chunk, **kw))
@@ -78,9 +128,7 @@ def main(argv=None) -> int:
                          "retries": r.stats["retries"], "chunks": r.stats["chunks"]}
         return r, n / t
 
-    serial, serial_rate = engine_row("serial engine", "serial", 256)
-    report["serial_vs_raw"] = serial_rate / report["raw_native_per_s"]
-    print(f"serial within {100 * (1 - report['serial_vs_raw']):.1f} % of the raw native map", file=sys.stderr)
+    print(f"serial engine at {100 * report['serial_vs_raw']:.1f} % of the raw native map's speed", file=sys.stderr)
     chunks = (64, 256) if args.quick else (16, 64, 256, 1024)
     for chunk in chunks:
         with optas.batch.Threads(2) as th:
@@ -109,6 +157,7 @@ def main(argv=None) -> int:
                 (_, t_tasks) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine=eng, chunk_size=1))  # noqa: B023
                 (_, t_local) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine="serial"))  # noqa: B023
                 report[f"{label} ×{k} per-task overhead ms"] = 1e3 * (t_tasks * k - t_local) / tasks
+                report[f"{label} ×{k} engine's own round trip ms"] = 1e3 * k * _raw_round_trip(label, eng, tasks)
     ref = D.tracik_on(urdf, robot.get_root_link(), ee, data, seed_q, (lo, up))
     if ref is not None:
         rows.append(("TracIK (one core, direct call)", n / ref["wall_s"], ref["found"].mean(), "—"))

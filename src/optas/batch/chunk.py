@@ -65,8 +65,10 @@ def solve_entries(solver, P: np.ndarray, X0: np.ndarray, native=None, accept=Non
             solver._x0[:] = X0[i]
             x[i] = solver._solve_once()
             st = solver.status
-            success[i], status[i] = st.success, st.status
-            iterations[i], violation[i] = st.iterations, st.max_violation
+            # a failure's words are read now; a fast-path success's statistics are not (60 µs each)
+            success[i] = st.success
+            status[i] = st.status_if_read("solved (fast path)") if st.success else st.status
+            iterations[i], violation[i] = st.iterations_if_read(), st.max_violation
     finally:
         solver.error_on_fail = raised
         solver._p[:], solver._x0[:] = p_before, x0_before

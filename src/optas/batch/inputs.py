@@ -55,11 +55,30 @@ def stack(solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarr
     if batch_size(values) != n:
         raise ShapeError(f"{'params' if parameters else 'seeds'}: {batch_size(values)} entries for a batch of {n}")
     out = np.zeros((n, size))
+    layout = solver.layout
     for key, array in values.items():
         a = np.asarray(array, dtype=float)
-        for i in range(n):  # the reset methods' checks, entry by entry (shapes, aliases, NaN rules)
+        slot = layout.p_slot(key) if parameters else layout.x_slot(key)
+        flat = _columns(a, slot, n) if slot is not None else None
+        if flat is not None and np.isfinite(flat).all():
+            out[:, slot.start:slot.start + slot.size] = flat  # one copy for the whole batch
+            continue
+        for i in range(n):  # the reset methods' checks, entry by entry (unknown keys, shapes, NaN rules)
             try:
                 solver._write_dict(out[i], {key: a[i]}, parameters)
             except (KeyError, ValueError, TypeError) as e:
                 raise type(e)(f"entry {i}: {e}") from None
     return out
+
+
+def _columns(a: np.ndarray, slot, n: int):
+    """``n × size`` column-major rows of ``a`` (N entries of one label) when its shape is one the
+    reset methods take without a per-entry decision; ``None`` otherwise."""
+    m, k = slot.shape
+    if slot.rows is not None or a.shape[0] != n:
+        return None
+    if a.shape[1:] == (m, k):
+        return a.transpose(0, 2, 1).reshape(n, m * k)
+    if (m == 1 or k == 1) and a.reshape(n, -1).shape[1] == m * k and a.ndim <= 3:
+        return a.reshape(n, m * k)
+    return None

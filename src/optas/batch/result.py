@@ -20,7 +20,8 @@ class BatchResult(Sequence):
         success: N bools: the entry converged and holds its constraints (as ``did_solve()``).
         status: N texts (as :attr:`SolveStatus.status`; ``"worker crashed"`` for an entry whose
             worker died every time it was tried).
-        iterations: N iteration counts (``-1`` where the backend gives none).
+        iterations: N iteration counts (``-1`` where the backend gives none, and for entries the
+            control-loop fast path solved: reading its statistics would cost more than some solves).
         max_violation: N scaled violations of the returned points.
         x: ``N × nx`` stacked decision variables; ``p``: ``N × np`` stacked parameters.
         stats: the engine, its workers, solver builds per worker, retries, restarts, chunks,

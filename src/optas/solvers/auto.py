@@ -72,8 +72,9 @@ def shape_of(opt: Optimization) -> Shape:
 #: SQP over a dense active-set QP, convexified by regularisation: the fig-8 IK step
 #: (7 variables, with the manipulability term) in 0.05 ms, every cycle solved.
 SQP_SMALL = {"qpsol": "daqp", "convexify_strategy": "regularize", "tol_du": 1e-5, "max_iter": 100}
-#: SQP over qrqp with eigen-reflect convexification: pose IK and short-horizon MPC (a few hundred
-#: variables); eigen-reflect keeps qrqp's steps well posed where the exact Hessian is indefinite.
+#: SQP over qrqp with eigen-reflect convexification: pose IK and other single-step problems of up
+#: to a few hundred variables; eigen-reflect keeps qrqp's steps well posed where the exact Hessian
+#: is indefinite.
 SQP_MEDIUM = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": 100}
 
 #: (test, choice) rows, first match wins
@@ -84,14 +85,16 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
      Choice("daqp", {}, True, True, "a QP of at most 400 variables: DAQP's dense active set")),
     (lambda s: s.kind == "qp",
      Choice("highs", {}, True, False, "a large sparse QP: HiGHS")),
-    (lambda s: s.nx <= 50,
+    (lambda s: s.stages == 1 and s.nx <= 50,
      Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (regularised "
                                                 "Hessian)")),
-    (lambda s: s.nx <= 600,
+    (lambda s: s.stages == 1 and s.nx <= 600,
      Choice("sqpmethod", SQP_MEDIUM, True, True, "an NLP of at most 600 variables: SQP over qrqp (eigen-reflect "
                                                  "convexification)")),
+    # Trajectories: SQP over qrqp solved only 67 % of the arm-MPC cycles of benchmarks/cases/arm_mpc.py
+    # (IPOPT 100 %); until a structure-exploiting solver is wired in, IPOPT is the reliable choice.
     (lambda s: True,
-     Choice("ipopt", {}, True, False, "a large NLP: IPOPT (sparse interior point, MUMPS)")),
+     Choice("ipopt", {}, True, False, "a trajectory or a large NLP: IPOPT (sparse interior point, MUMPS)")),
 )
 
 

@@ -132,6 +132,17 @@ class SolveStatus:
         except (TypeError, ValueError):
             return -1
 
+    def status_if_read(self, default: str = "solved") -> str:
+        """:attr:`status` when it is known without reading the backend's statistics, else ``default``."""
+        if self._status is None and self._stats is None:
+            return default
+        return self.status
+
+    def iterations_if_read(self) -> int:
+        """:attr:`iterations` when the backend's statistics are already at hand, else ``-1`` without
+        reading them (on the fast path they are read on demand, at about 60 µs)."""
+        return self.iterations if self._stats is not None else -1
+
     def expire(self) -> None:
         """Stop reading from the backend: its statistics are about to be overwritten by the next solve."""
         if self._stats is None:
