@@ -91,13 +91,9 @@ def test_compiled_loop_matches_and_is_cached(tmp_path):
 
 
 def infeasible_switch_problem():
-    builder = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
-    y = builder.get_model_state("m", 0)
-    lim = builder.add_parameter("lim")
-    builder.add_cost_term("c", optas.sumsqr(y - 1))
-    builder.add_leq_inequality_constraint("upper", y[0] + y[1], lim)
-    builder.add_geq_inequality_constraint("lower", y[0] + y[1], 1.0)
-    return builder.build()
+    from test_truthful_solves import qp_switch  # 1 ≤ y₀ + y₁ ≤ lim: infeasible for lim < 1
+
+    return qp_switch()
 
 
 @pytest.mark.parametrize("plugin,options", [("daqp", {}), ("qpoases", {"printLevel": "none"}), ("osqp", {}),

@@ -317,7 +317,7 @@ def entry_namer(container: SXContainer) -> Callable[[int], str]:
 
 # ------------------------------------------------------------------ helpers
 
-def _is_num(v) -> bool:
+def _is_num(v: object) -> bool:
     return isinstance(v, float)
 
 
@@ -328,7 +328,8 @@ def _entries(v: cs.SX) -> List[Union[float, cs.SX]]:
     return [float(e) if e.is_constant() else e for e in cs.vertsplit(cs.densify(v))]
 
 
-def _merge_bounds(num: np.ndarray, sym: Dict[int, List[cs.SX]], idx: np.ndarray, bound: cs.SX, op) -> None:
+def _merge_bounds(num: np.ndarray, sym: Dict[int, List[cs.SX]], idx: np.ndarray, bound: cs.SX,
+                  op: np.ufunc) -> None:
     """Tighten ``num[idx]`` with the numeric entries of ``bound``; collect its symbolic entries in ``sym``."""
     if bound.is_constant():
         op.at(num, idx, np.asarray(cs.evalf(bound)).ravel())
@@ -340,7 +341,7 @@ def _merge_bounds(num: np.ndarray, sym: Dict[int, List[cs.SX]], idx: np.ndarray,
             sym.setdefault(i, []).append(e)
 
 
-def _bounds_vector(num: np.ndarray, sym: Dict[int, List[cs.SX]], op) -> cs.SX:
+def _bounds_vector(num: np.ndarray, sym: Dict[int, List[cs.SX]], op: Callable) -> cs.SX:
     """Column of bounds: numeric entries, replaced by ``op`` (fmax/fmin) of the symbolic ones where present."""
     out = cs.SX(cs.DM(num))
     if sym:

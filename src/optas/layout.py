@@ -20,7 +20,7 @@ It holds only NumPy arrays and strings, so it pickles as it is.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -129,7 +129,7 @@ class Layout:
         return self.p.get(self.p_aliases.get(key, key))
 
 
-def _parameter_joint_rows(model) -> Optional[Tuple[List[int], List[int]]]:
+def _parameter_joint_rows(model: Any) -> Optional[Tuple[List[int], List[int]]]:
     """``(optimised rows, parameter rows)`` of a robot's joint vector; ``None`` for a task model."""
     if not hasattr(model, "optimized_joint_indexes"):
         return None

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -31,8 +31,9 @@ __all__ = ["solve_batch", "BatchResult", "SolverSpec", "Engine", "Serial", "Thre
 MAX_CHUNK = 2048
 
 
-def solve_batch(solver, params, seeds=None, *, engine="auto", chunk_size: Optional[int] = None,
-                multistart: int = 0, progress: bool = False, seed: int = 0, accept=None) -> BatchResult:
+def solve_batch(solver: Any, params: Any, seeds: Any = None, *, engine: Any = "auto",
+                chunk_size: Optional[int] = None, multistart: int = 0, progress: bool = False, seed: int = 0,
+                accept: Any = None) -> BatchResult:
     """See :meth:`optas.solver.Solver.solve_batch`."""
     if not solver._is_setup:
         raise RuntimeError(f"{type(solver).__name__}.solve_batch() called before setup()")
@@ -75,7 +76,7 @@ def solve_batch(solver, params, seeds=None, *, engine="auto", chunk_size: Option
         "multistart": int(multistart)})
 
 
-def _assemble(solver, P: np.ndarray, results, n: int, stats: dict) -> BatchResult:
+def _assemble(solver: Any, P: np.ndarray, results: List[Any], n: int, stats: dict) -> BatchResult:
     x = np.empty((n, solver.opt.nx))
     success = np.zeros(n, dtype=bool)
     iterations = np.full(n, -1, dtype=int)
@@ -97,7 +98,7 @@ def _assemble(solver, P: np.ndarray, results, n: int, stats: dict) -> BatchResul
     return BatchResult(solver.opt.layout, x, P, success, status, iterations, violation, stats)
 
 
-def _progress_bar(n: int, engine: str):
+def _progress_bar(n: int, engine: str) -> Any:
     from .engines import _require
 
     tqdm = _require("tqdm.auto", "batch").tqdm

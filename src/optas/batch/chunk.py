@@ -11,9 +11,16 @@ the round and the batch's seed, so a retried chunk gives the same answers.
 
 from __future__ import annotations
 
-from typing import List, NamedTuple
+from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..solvers.base import Solver
+    from .native import NativeBatch
+
+#: a further test of solved entries: (x, p) → bools (see Solver.solve_batch)
+Accept = Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]]
 
 
 class ChunkResult(NamedTuple):
@@ -39,7 +46,8 @@ class ChunkResult(NamedTuple):
     built: bool = False
 
 
-def solve_entries(solver, P: np.ndarray, X0: np.ndarray, native=None, accept=None) -> ChunkResult:
+def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optional[NativeBatch] = None,
+                  accept: Accept = None) -> ChunkResult:
     """Solve each row of ``P`` from the same row of ``X0`` (``native``: a thread-mapped batch function;
     ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`)."""
     n = P.shape[0]
@@ -65,6 +73,7 @@ def solve_entries(solver, P: np.ndarray, X0: np.ndarray, native=None, accept=Non
             solver._x0[:] = X0[i]
             x[i] = solver._solve_once()
             st = solver.status
+            assert st is not None  # every solve leaves its status
             # a failure's words are read now; a fast-path success's statistics are not (60 µs each)
             success[i] = st.success
             status[i] = st.status_if_read("solved (fast path)") if st.success else st.status
@@ -80,7 +89,8 @@ def solve_entries(solver, P: np.ndarray, X0: np.ndarray, native=None, accept=Non
     return ChunkResult(0, x, success, status, iterations, violation)
 
 
-def fresh_seeds(solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray, round_: int, seed: int) -> np.ndarray:
+def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray, round_: int,
+                seed: int) -> np.ndarray:
     """Seeds for multi-start round ``round_`` of batch ``entries``: uniform within the finite bounds
     at each entry's parameters, and the entry's seed plus unit Gaussian noise where a bound is infinite."""
     bounds = solver.opt.bounds_function()
@@ -94,8 +104,9 @@ def fresh_seeds(solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray, roun
     return out
 
 
-def solve_chunk(solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
-                native=None, worker: str = "", built: bool = False, accept=None) -> ChunkResult:
+def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
+                native: Optional[NativeBatch] = None, worker: str = "", built: bool = False,
+                accept: Accept = None) -> ChunkResult:
     """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
     of restarts for the failed ones; a restart's answer replaces the entry's when it solves."""
     result = solve_entries(solver, P, X0, native, accept)
@@ -118,7 +129,7 @@ def solve_chunk(solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: i
 
 
 def worker_solve(data: bytes, digest: str, start: int, P: np.ndarray, X0: np.ndarray, multistart: int,
-                 seed: int, accept=None) -> ChunkResult:
+                 seed: int, accept: Accept = None) -> ChunkResult:
     """A chunk solved in a worker process, with the solver of pickled spec ``data`` (built once there)."""
     from .spec import worker_id, worker_solver
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 from collections import deque
-from typing import TYPE_CHECKING, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -51,7 +51,7 @@ class Job(NamedTuple):
         accept: the caller's further test of solved entries (or ``None``).
     """
 
-    solver: object
+    solver: Any
     spec: Callable[[], Tuple[bytes, str]]
     chunks: List[Tuple[int, np.ndarray, np.ndarray]]
     multistart: int
@@ -79,7 +79,7 @@ class Engine:
     def __enter__(self) -> "Engine":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def __repr__(self) -> str:
@@ -181,17 +181,17 @@ class _Distributed(Engine):
     def _prepare(self, data: bytes, digest: str) -> None:
         """Make ``data`` available to the workers (once per spec)."""
 
-    def _submit(self, data: bytes, digest: str, chunk, job: Job):
+    def _submit(self, data: bytes, digest: str, chunk: tuple, job: Job) -> Any:
         raise NotImplementedError
 
     def _wait(self, handles: list) -> list:
         raise NotImplementedError
 
-    def _result(self, handle) -> ChunkResult:
+    def _result(self, handle: Any) -> ChunkResult:
         raise NotImplementedError
 
 
-def _require(module: str, extra: str):
+def _require(module: str, extra: str) -> Any:
     """Import ``module`` or say how to install it."""
     import importlib
 
@@ -336,7 +336,7 @@ class Dask(_Distributed):
 
     name = "dask"
 
-    def __init__(self, client=None, workers: Optional[int] = None):
+    def __init__(self, client: Any = None, workers: Optional[int] = None):
         self._own = None
         if client is None:
             _require("distributed", "dask")
@@ -393,7 +393,7 @@ ENGINES: Dict[str, Callable[[], Engine]] = {
 }
 
 
-def make_engine(engine, solver) -> Tuple[Engine, bool]:
+def make_engine(engine: Any, solver: Any) -> Tuple[Engine, bool]:
     """``(engine object, whether this call owns it)`` for a name or an engine object."""
     if isinstance(engine, Engine):
         return engine, False

@@ -13,11 +13,15 @@ the entry's index in the message.
 
 from __future__ import annotations
 
-from typing import Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
 from ..exceptions import ShapeError
+from ..layout import Slot
+
+if TYPE_CHECKING:
+    from ..solvers.base import Solver
 
 Batch = Union[Sequence[Mapping[str, object]], Mapping[str, object]]
 
@@ -35,7 +39,7 @@ def batch_size(params: Batch) -> int:
     return len(params)
 
 
-def stack(solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarray:
+def stack(solver: Solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarray:
     """``n × size`` rows of stacked ``p`` (``parameters``) or ``x`` for ``values`` (``None``: the
     solver's current values on every row)."""
     size = solver.opt.np if parameters else solver.opt.nx
@@ -60,7 +64,7 @@ def stack(solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarr
         a = np.asarray(array, dtype=float)
         slot = layout.p_slot(key) if parameters else layout.x_slot(key)
         flat = _columns(a, slot, n) if slot is not None else None
-        if flat is not None and np.isfinite(flat).all():
+        if slot is not None and flat is not None and np.isfinite(flat).all():
             out[:, slot.start:slot.start + slot.size] = flat  # one copy for the whole batch
             continue
         for i in range(n):  # the reset methods' checks, entry by entry (unknown keys, shapes, NaN rules)
@@ -71,14 +75,14 @@ def stack(solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarr
     return out
 
 
-def _columns(a: np.ndarray, slot, n: int):
+def _columns(a: np.ndarray, slot: Slot, n: int) -> Optional[np.ndarray]:
     """``n × size`` column-major rows of ``a`` (N entries of one label) when its shape is one the
     reset methods take without a per-entry decision; ``None`` otherwise."""
     m, k = slot.shape
     if slot.rows is not None or a.shape[0] != n:
         return None
     if a.shape[1:] == (m, k):
-        return a.transpose(0, 2, 1).reshape(n, m * k)
+        return np.ascontiguousarray(a.transpose(0, 2, 1)).reshape(n, m * k)
     if (m == 1 or k == 1) and a.reshape(n, -1).shape[1] == m * k and a.ndim <= 3:
-        return a.reshape(n, m * k)
+        return np.asarray(a.reshape(n, m * k))
     return None

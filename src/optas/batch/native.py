@@ -24,13 +24,17 @@ are run that way (:func:`thread_safety`).
 
 from __future__ import annotations
 
-from typing import Dict, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Dict, Optional, Tuple
 
 import casadi as cs
 import numpy as np
 
 from ..optimization import violation_measure
 from ..solvers.casadi_options import native_stdout_silenced
+
+if TYPE_CHECKING:
+    from ..optimization import Optimization
+    from ..solvers.casadi_solver import CasADiSolver
 
 #: the scaled Lagrangian gradient of a confirmed answer: sqpmethod's own default ``tol_du``, so an
 #: answer sqpmethod calls converged passes, and the few it does not and this would, are rare
@@ -44,7 +48,7 @@ THREAD_SAFE_QP = ("qrqp", "daqp", "highs")
 THREAD_SAFE_SQP = ("sqpmethod",)
 
 
-def thread_safety(solver) -> Optional[str]:
+def thread_safety(solver: Any) -> Optional[str]:
     """Why ``solver`` cannot run in CasADi's thread map (``None`` when it can)."""
     from ..solvers.casadi_solver import CasADiSolver
 
@@ -75,7 +79,7 @@ class NativeBatch:
             reference the serial engine is measured against).
     """
 
-    def __init__(self, solver, workers: int, parallelization: str = "thread"):
+    def __init__(self, solver: CasADiSolver, workers: int, parallelization: str = "thread"):
         reason = thread_safety(solver) if parallelization == "thread" else None
         if reason is not None:
             raise ValueError(f"threads engine: {reason}; use engine='processes'")
@@ -116,7 +120,7 @@ class NativeBatch:
         return confirmed, x.T, violation
 
 
-def _checks(opt) -> cs.Function:
+def _checks(opt: Optimization) -> cs.Function:
     """``(x, p, λ_g, λ_x) → (violation, stationarity, complementarity)`` of the standard form."""
     x, p = opt.x, opt.p
     lam_g, lam_x = cs.SX.sym("lam_g", opt.ng), cs.SX.sym("lam_x", opt.nx)

@@ -16,7 +16,7 @@ import hashlib
 import os
 import pickle
 from dataclasses import dataclass, field
-from typing import Dict, Tuple
+from typing import Any, Dict, Tuple
 
 #: solvers built in this process, by spec digest (a worker keeps them warm between chunks)
 _BUILT: Dict[str, object] = {}
@@ -41,7 +41,7 @@ class SolverSpec:
     setup_args: Tuple = ()
     setup_kwargs: Dict = field(default_factory=dict)
 
-    def build(self):
+    def build(self) -> Any:
         """A new solver from this spec, set up (never raising on a failed solve: a batch reports per entry)."""
         solver = self.cls(self.problem, **self.init)
         solver.setup(*self.setup_args, **self.setup_kwargs)
@@ -58,7 +58,7 @@ def digest_of(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:20]
 
 
-def worker_solver(data: bytes, digest: str):
+def worker_solver(data: bytes, digest: str) -> Tuple[Any, bool]:
     """The solver of pickled spec ``data`` in this process: built on first use, then reused.
 
     Returns ``(solver, built_now)``.

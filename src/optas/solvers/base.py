@@ -29,7 +29,7 @@ import functools
 import math
 import time
 import warnings
-from typing import Callable, Dict, List, Optional, Tuple, cast
+from typing import Callable, Dict, List, Mapping, Optional, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -193,7 +193,7 @@ class Solver(abc.ABC):
         self._p[:] = 0.0
         self._write_dict(self._p, p, parameters=True)
 
-    def _write_dict(self, target: np.ndarray, values: Optional[Dict[str, object]], parameters: bool) -> None:
+    def _write_dict(self, target: np.ndarray, values: Optional[Mapping[str, object]], parameters: bool) -> None:
         """Write ``values`` (label → array) into the stacked ``target`` (x or p), checking every key."""
         layout = self.layout
         for key, value in (values or {}).items():
