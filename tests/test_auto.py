@@ -47,22 +47,36 @@ def test_auto_picks_by_kind_and_size_and_solves_like_ipopt(n, nonlinear, discret
         np.testing.assert_allclose(y, np.arange(n) / n, atol=1e-6)
 
 
-def test_a_trajectory_goes_to_ipopt_and_solves_like_it():
+def point_mass_plan(T: int, quartic: bool, obstacle: bool = False) -> optas.Optimization:
+    """A T-step point-mass plan from the origin towards (1, 0.5), speed ≤ 1; a y⁴ term makes the cost
+    non-quadratic; the obstacle (‖y − (0.5, 0.2)‖² ≥ 0.15²) a nonlinear constraint."""
     pm = optas.TaskModel("pm", 2, time_derivs=[0, 1], dlim={1: ([-1.0, -1.0], [1.0, 1.0])})
-    b = optas.OptimizationBuilder(T=10, tasks=pm, derivs_align=True)
+    b = optas.OptimizationBuilder(T=T, tasks=pm, derivs_align=True)
     b.initial_configuration("pm", [0.0, 0.0])
     b.integrate_model_states("pm", 1, dt=0.1)
     b.enforce_model_limits("pm", 1)
     Y = b.get_model_states("pm")
-    b.add_cost_term("goal", optas.sumsqr(Y - np.array([[1.0], [0.5]])) + 0.01 * optas.sumsqr(Y ** 2))
-    opt = b.build()
-    assert shape_of(opt).stages == 10
+    quartic_term = 0.01 * optas.sumsqr(Y ** 2) if quartic else 0
+    b.add_cost_term("goal", optas.sumsqr(Y - np.array([[1.0], [0.5]])) + quartic_term)
+    if obstacle:
+        b.add_geq_inequality_constraint("obstacle", optas.sum1((Y - np.array([[0.5], [0.2]])) ** 2), 0.15 ** 2)
+    return b.build()
+
+
+@pytest.mark.parametrize("T,quartic,obstacle,plugin,words", [
+    (10, True, False, "sqpmethod", "eigen-reflect"), (10, False, True, "sqpmethod", "quadratic cost"),
+    (200, True, False, "ipopt", "large NLP"),
+])
+def test_a_trajectory_goes_by_size_and_cost_and_solves_like_ipopt(T, quartic, obstacle, plugin, words):
+    opt = point_mass_plan(T, quartic, obstacle)
+    assert shape_of(opt).stages == T
     solver = optas.CasADiSolver(opt).setup("auto")
-    assert solver.picked.plugin == "ipopt" and "trajectory" in solver.picked.reason
+    assert solver.picked.plugin == plugin and words in solver.picked.reason, solver.picked
     y = solver.solve()["pm/y"].full()
-    ref = optas.CasADiSolver(opt).setup("sqpmethod", {"qpsol": "qrqp", "max_iter": 200})
+    assert solver.did_solve(), solver.status
+    ref = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.tol": 1e-10})
     np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-5)
-    assert solver.did_solve()
+    assert ref.did_solve()
 
 
 def test_the_rules_are_read_in_order_and_every_problem_gets_one():

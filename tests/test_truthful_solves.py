@@ -465,3 +465,52 @@ def test_a_backend_written_for_the_published_package_is_judged_like_the_others()
     assert not bad.did_solve()
     assert bad.status.status.startswith("constraints violated at the returned point: constraint upper[0] = 4 "
                                         "outside [-inf, 3]")
+
+
+def saddle_cubic() -> optas.Optimization:
+    """min ½‖x‖² + p·x₀x₁x₂ on [-2, 2]³: the Hessian is the identity at x = 0 (the optimum, for any p)
+    and indefinite with off-diagonal entries elsewhere."""
+    b = optas.OptimizationBuilder(T=1)
+    x = b.add_decision_variables("x", 3)
+    p = b.add_parameter("p")
+    b.add_cost_term("c", 0.5 * optas.sumsqr(x) + p * x[0] * x[1] * x[2])
+    b.add_bound_inequality_constraint("box", -2.0, x, 2.0)
+    return b.build()
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_a_plugin_that_stops_without_a_status_never_reports_the_previous_one(fast):
+    # With one Jacobi sweep allowed, sqpmethod's eigen-reflect convexification fails on the
+    # non-diagonal Hessian, and sqpmethod stops without setting a status: CasADi's statistics then
+    # keep the previous call's "Solve_Succeeded", or cannot be read at all.
+    solver = optas.CasADiSolver(saddle_cubic()).setup(
+        "sqpmethod", {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter_eig": 1}, fast=fast)
+    solver.reset_parameters({"p": 1.0})
+    solver.reset_initial_seed({"x": [0.0, 0.0, 0.0]})  # the optimum: solved at iteration 0
+    solver.solve()
+    assert solver.did_solve(), solver.status.status
+    solver.reset_initial_seed({"x": [0.5, -0.4, 0.3]})
+    solver.solve()
+    assert not solver.did_solve()
+    status = solver.status
+    assert "Solve_Succeeded" not in status.status and "construction from null" not in status.status
+    assert status.failure == "backend error", status.status
+    assert status.status.startswith("backend error (backend: sqpmethod stopped without a status"), status.status
+    assert "convexif" in status.status and "max_iter_eig" in status.status
+    assert solver.stats()["return_status"] != "Solve_Succeeded" and not solver.stats()["success"]
+    solver.reset_initial_seed({"x": [0.0, 0.0, 0.0]})  # and the next good cycle is solved again
+    solver.solve()
+    assert solver.did_solve()
+
+
+def test_eigen_convexification_has_the_iterations_it_needs():
+    # CasADi's default of 50 Jacobi iterations fails on a dense 3×3 block often enough to stop
+    # arm MPC cycles (benchmarks/cases/arm_mpc.py: 20 of 100); optas's default does not.
+    solver = optas.CasADiSolver(saddle_cubic()).setup(
+        "sqpmethod", {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect"})
+    assert solver._options["max_iter_eig"] >= 1000
+    solver.reset_parameters({"p": 1.0})
+    solver.reset_initial_seed({"x": [0.5, -0.4, 0.3]})
+    solver.solve()
+    assert solver.did_solve()
+    assert solver.number_of_iterations() > 0

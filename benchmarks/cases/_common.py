@@ -72,45 +72,18 @@ SQP_QUIET = {
 }
 
 # ---- HOOK: the fastest configuration this project offers -----------------
-# ``--solver fast`` builds the solver described here.  Edit this when the
-# project's solvers land (or override it without editing, with the
-# environment variable OPTAS_BENCH_FAST holding the same structure as JSON).
-#   class         name of a public solver class in ``optas``
-#   setup_args    positional arguments of ``setup``
-#   setup_kwargs  keyword arguments of ``setup`` (the compile option goes here)
-# Under a package that does not accept the configuration (the published
-# pyoptas has no compile option: ``setup`` raises TypeError), the case is
-# reported as "n/a" with the error text, never as a crash.
-_SQP_SILENT = {"print_iteration": False, "print_header": False, "print_status": False, "print_time": False}
-
-SQP_FAST = {
-    "qpsol": "daqp",
-    "qpsol_options": {"error_on_fail": False},
-    "convexify_strategy": "regularize",  # the manipulability term makes the Hessian indefinite
-    "tol_du": 1e-5,  # stationarity to 1e-5 (constraints stay at 1e-14); 1e-6 stalls 2 of 2000 cycles at 1.15e-6
-    **_SQP_SILENT,
-}
-
-# SQP over qrqp as in SQP_QUIET, but failures must surface (the fast path checks them).
-SQP_FAST_QRQP = {k: v for k, v in SQP_QUIET.items() if k != "error_on_fail"}
-
-# One entry per problem class, through the compiled fast path: a QP
-# (quadratic cost, linear constraints) goes to DAQP; the fig-8 NLP (indefinite
-# Hessian from the manipulability term) to SQP over DAQP with a regularised
-# Hessian; the MPC NLP (convex cost with a singular Hessian, which DAQP
-# rejects) to SQP over qrqp, whose loop is generated as C as well.
-FAST_CONFIG = {
-    "mpc": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST_QRQP],
-            "setup_kwargs": {"fast": True, "compile": True}},
-    "qp": {"class": "CasADiSolver", "setup_args": ["daqp", {}], "setup_kwargs": {"fast": True, "compile": True}},
-    "nlp": {"class": "CasADiSolver", "setup_args": ["sqpmethod", SQP_FAST],
-            "setup_kwargs": {"fast": True, "compile": True}},
-}
+# ``--solver fast`` is ``CasADiSolver(opt).setup("auto")``: the project picks plugin, options,
+# fast path and compiling from the built problem (optas.solvers.auto), as a user's script does.
+# To try another configuration without editing, set OPTAS_BENCH_FAST to JSON:
+#   {"class": "CasADiSolver", "setup_args": ["sqpmethod", {...}], "setup_kwargs": {"fast": true}}
+# (a dict of such entries keyed by case name or "qp"/"nlp" also works). Under a package that does
+# not accept it (the published pyoptas has neither "auto" nor the fast path), the case is reported
+# as "n/a" with the error text, never as a crash.
 
 
-def fast_config() -> dict:
+def fast_config() -> dict | None:
     env = os.environ.get("OPTAS_BENCH_FAST")
-    return json.loads(env) if env else FAST_CONFIG
+    return json.loads(env) if env else None
 
 
 def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: str | None = None):
@@ -130,14 +103,16 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
             optas.CasADiSolver(opt).setup("sqpmethod", SQP_QUIET),
             "CasADiSolver sqpmethod/qrqp",
         )
+    if name == "fast" and fast_config() is None:
+        name = "auto"
     if name == "auto":
         try:
             solver = optas.CasADiSolver(opt).setup("auto")
-        except (ValueError, ImportError, TypeError) as e:  # the published package has no "auto"
+        except (ValueError, ImportError, TypeError, RuntimeError) as e:  # the published package has no "auto"
             raise NotAvailable(f"setup('auto') not accepted: {type(e).__name__}: {e}") from e
         return solver, f"auto: {solver.picked}"
     if name == "fast":
-        cfg = fast_config()
+        cfg = fast_config() or {}
         if case is not None and case in cfg:
             cfg = cfg[case]
         elif "qp" in cfg:

@@ -59,13 +59,23 @@ def _compiler_takes(compiler: str, flag: str) -> bool:
         return result.returncode == 0
 
 
-def nlp_flags() -> Tuple[str, ...]:
-    """Compiler flags for problem functions: ``-O2``, and ``-march=native`` when the compiler takes it.
+#: above this many instructions in all, problem functions are compiled with ``-O1`` (see :func:`nlp_flags`)
+LARGE_CODE = 20_000
 
-    Measured on the manipulability Hessian of the fig-8 benchmark (30k instructions): native
-    code is about 35 % smaller and its evaluation inside the solver loop about 30 % faster,
-    because a function that size runs from the instruction cache's misses; ``-O3`` adds nothing.
+
+def nlp_flags(instructions: int = 0) -> Tuple[str, ...]:
+    """Compiler flags for problem functions of ``instructions`` CasADi instructions in all.
+
+    Small ones: ``-O2``, and ``-march=native`` when the compiler takes it. Measured on the
+    manipulability Hessian of the fig-8 benchmark: native code is about 35 % smaller and its
+    evaluation inside the solver loop about 30 % faster, because a function that size runs from
+    the instruction cache's misses; ``-O3`` adds nothing. Large ones (over :data:`LARGE_CODE`):
+    ``-O1``, which gcc compiles in half the time of ``-O2`` and which runs as fast there: the arm
+    MPC of benchmarks/cases/arm_mpc.py (T = 20, 56k instructions) compiles in 15 s instead of
+    31–34 s, its Lagrangian Hessian evaluates in 160 µs against 204 µs (-O2) and 263 µs (-O2 native).
     """
+    if instructions > LARGE_CODE:
+        return ("-O1", "-fPIC", "-shared")
     compiler = find_compiler()
     native = compiler is not None and _compiler_takes(compiler, NATIVE_FLAG)
     return ("-O2", *((NATIVE_FLAG,) if native else ()), "-fPIC", "-shared")
@@ -200,10 +210,10 @@ def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] =
     first-order ``jac_`` is always there (plugins also build multiplier functions from it).
     """
     plugin_options = dict(plugin_options or {})
-    flags = nlp_flags()
     sx_nlp = {"x": x, "p": p, "f": f, "g": g}
     derivatives = _plugin_derivatives(plugin, sx_nlp, plugin_options)
     probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
+    flags = nlp_flags(probe.n_instructions() + sum(fn.n_instructions() for fn in derivatives.values()))
     key = function_hash(probe, flags, [t for o in sorted(derivatives) for t in (o, derivatives[o].serialize())])
     name = f"optas_nlp_{key}"
     F = cs.Function(name, [x, p], [f, g], ["x", "p"], ["f", "g"])

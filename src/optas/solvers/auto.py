@@ -49,12 +49,14 @@ class Shape:
         kind: ``"minlp"``, ``"qp"`` (quadratic cost, linear constraints) or ``"nlp"``.
         nx: decision variables; ng: constraint rows.
         stages: the most time steps of any model state (1 for a single-step problem).
+        quadratic_cost: the cost is quadratic in the decision variables (its Hessian is constant).
     """
 
     kind: str
     nx: int
     ng: int
     stages: int
+    quadratic_cost: bool = False
 
 
 def shape_of(opt: Optimization) -> Shape:
@@ -66,16 +68,19 @@ def shape_of(opt: Optimization) -> Shape:
     else:
         kind = "nlp"
     stages = max([slot.shape[1] for slot in opt.layout.x_aliases.values()] or [1])
-    return Shape(kind, opt.nx, opt.ng, stages)
+    return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()))
 
 
 #: SQP over a dense active-set QP, convexified by regularisation: the fig-8 IK step
 #: (7 variables, with the manipulability term) in 0.05 ms, every cycle solved.
 SQP_SMALL = {"qpsol": "daqp", "convexify_strategy": "regularize", "tol_du": 1e-5, "max_iter": 100}
-#: SQP over qrqp with eigen-reflect convexification: pose IK and other single-step problems of up
-#: to a few hundred variables; eigen-reflect keeps qrqp's steps well posed where the exact Hessian
-#: is indefinite.
+#: SQP over qrqp with eigen-reflect convexification: pose IK, trajectories of the arm and other
+#: problems of up to a few hundred variables whose cost is not quadratic (forward kinematics);
+#: eigen-reflect keeps qrqp's steps well posed where the exact Hessian is indefinite.
 SQP_MEDIUM = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": 100}
+#: SQP over qrqp on the exact Hessian: trajectories with a quadratic cost and nonlinear constraints
+#: (the point-mass MPC with a moving obstacle: every cycle solved; with eigen-reflect 298 of 300).
+SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
 
 #: (test, choice) rows, first match wins
 RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
@@ -88,13 +93,15 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
     (lambda s: s.stages == 1 and s.nx <= 50,
      Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (regularised "
                                                 "Hessian)")),
-    (lambda s: s.stages == 1 and s.nx <= 600,
+    (lambda s: s.stages > 1 and s.nx <= 600 and s.quadratic_cost,
+     Choice("sqpmethod", SQP_QUADRATIC_COST, True, True, "a trajectory of at most 600 variables with a quadratic "
+                                                         "cost: SQP over qrqp (exact Hessian)")),
+    (lambda s: s.nx <= 600,
      Choice("sqpmethod", SQP_MEDIUM, True, True, "an NLP of at most 600 variables: SQP over qrqp (eigen-reflect "
                                                  "convexification)")),
-    # Trajectories: SQP over qrqp solved only 67 % of the arm-MPC cycles of benchmarks/cases/arm_mpc.py
-    # (IPOPT 100 %); until a structure-exploiting solver is wired in, IPOPT is the reliable choice.
+    # benchmarks/cases/long_horizon.py (T = 200, 2793 variables): IPOPT's sparse factorisation
     (lambda s: True,
-     Choice("ipopt", {}, True, False, "a trajectory or a large NLP: IPOPT (sparse interior point, MUMPS)")),
+     Choice("ipopt", {}, True, False, "a large NLP: IPOPT (sparse interior point, MUMPS)")),
 )
 
 

@@ -15,7 +15,7 @@ import contextlib
 import ctypes
 import os
 import sys
-from typing import Dict, Iterator, Mapping
+from typing import Callable, Dict, Iterator, Mapping
 
 #: options that silence a plugin's per-solve output
 QUIET: Dict[str, dict] = {
@@ -51,6 +51,11 @@ TIGHT: Dict[str, dict] = {
 RUNNABLE: Dict[str, dict] = {
     "blocksqp": {"linsol": "ldl"},  # its default linear solver (MA27) is not shipped
     "fatrop": {"structure_detection": "none"},  # 'auto' needs an optimal-control layout
+    # The eigen-* convexifications give up after max_iter_eig Jacobi iterations (CasADi: 50), and the
+    # solver then stops without a status: 20 of 100 arm-MPC cycles (14×14 stage blocks) at 50, none
+    # at 1000. The cost is per iteration actually taken.
+    "sqpmethod": {"max_iter_eig": 1000},
+    "feasiblesqpmethod": {"max_iter_eig": 1000},
 }
 
 #: NLP plugins that solve a QP per iteration through a CasADi conic plugin, and their default one
@@ -78,6 +83,38 @@ def named_status(plugin: str, stats: Mapping) -> Mapping:
     if names is not None and isinstance(code, (int, float)) and int(code) in names:
         stats = dict(stats, return_status=f"{names[int(code)]} ({int(code)})")
     return stats
+
+
+#: return statuses that claim success (CasADi keeps the last one set when a plugin stops without one)
+_CLAIMS_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def plugin_stats(plugin: str, read: Callable[[], Mapping]) -> Dict:
+    """The statistics of ``plugin``'s last call (``read()``), named (:func:`named_status`) and true.
+
+    A plugin that stops because an evaluation inside it failed (sqpmethod's convexification, a
+    derivative that returns an error) sets no status: CasADi then either keeps the previous call's
+    ``return_status`` beside ``success: False``, or cannot build the statistics at all. Both become
+    ``success: False`` with a ``return_status`` that says so, and what most likely failed.
+    """
+    try:
+        stats = dict(read())
+    except RuntimeError:  # "basic_string: construction from null": no status was ever set
+        return {"success": False, "return_status": _no_status_text(plugin, {})}
+    stats = dict(named_status(plugin, stats))
+    if not stats.get("success", False) and str(stats.get("return_status", "")) in _CLAIMS_SUCCESS:
+        stats["return_status"] = _no_status_text(plugin, stats)
+    return stats
+
+
+def _no_status_text(plugin: str, stats: Mapping) -> str:
+    convexify, qp = stats.get("n_call_convexify"), stats.get("n_call_QP")
+    if convexify is not None and qp is not None and convexify <= qp:
+        where = "an evaluation inside it failed (a derivative of the problem returned an error)"
+    else:  # the convexification ran last, or the counts are unknown
+        where = ("an evaluation inside it failed, most likely the Hessian's convexification (its "
+                 "eigenvalue decomposition did not converge: raise max_iter_eig)")
+    return f"{plugin} stopped without a status: {where}"
 
 
 def merge_under(defaults: dict, user: dict) -> dict:

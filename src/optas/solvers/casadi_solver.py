@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional, cast
+from typing import Any, Mapping, Optional, cast
 
 import casadi as cs
 import numpy as np
@@ -12,11 +12,10 @@ from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
 from .base import Solver
 from .casadi_options import (
     NO_ITERATE_WHEN_INFEASIBLE,
-    STATUS_NAMES,
     merge_under,
-    named_status,
     native_stdout_silenced,
     plugin_options,
+    plugin_stats,
 )
 from .fast_path import _message
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
@@ -220,13 +219,13 @@ class CasADiSolver(Solver):
     def _solve(self) -> np.ndarray:
         if self._fast is not None:
             x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
-            if self.solver_name in STATUS_NAMES:
-                stats, name = report.stats, self.solver_name
-                if callable(stats):
-                    read = stats
-                    report = report._replace(stats=lambda: named_status(name, read()))
-                else:
-                    report = report._replace(stats=named_status(name, stats))
+            stats, name = report.stats, self.solver_name
+            if callable(stats):  # read on demand, like the plugin's own (about 60 µs)
+                read = stats
+                report = report._replace(stats=lambda: plugin_stats(name, read))
+            elif stats:
+                given: Mapping = stats
+                report = report._replace(stats=plugin_stats(name, lambda: given))
             if not report.converged and self._no_iterate(report.stats):
                 x, report = self._x0.copy(), report._replace(result=SEED)
             self._report = report
@@ -249,7 +248,7 @@ class CasADiSolver(Solver):
             # Raised before solving (numbers it refuses): the plugin's statistics are of an earlier call.
             self._report = BackendReport(False, None, {}, SEED, failure=f"backend error: {_message(e)}")
             return cast(np.ndarray, self._x0.copy())
-        stats = named_status(self.solver_name, dict(self._solver.stats()))
+        stats = plugin_stats(self.solver_name, self._solver.stats)
         converged = bool(stats.get("success", False))
         if converged:
             self._lam_x = out["lam_x"]

@@ -178,7 +178,8 @@ class FastCall:
         except RuntimeError as e:
             if "process failed" not in str(e):  # raised before solving: its statistics are of an earlier call
                 return self._error(x0, lam_x0, lam_g0, _message(e))
-            report = BackendReport(False, None, dict(solver.stats()), LAST_ITERATE, max_violation=self._violation())
+            # statistics as a reader: CasADi may be unable to build them (see casadi_options.plugin_stats)
+            report = BackendReport(False, None, solver.stats, LAST_ITERATE, max_violation=self._violation())
             return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), report
         if code != 0:
             return self._error(x0, lam_x0, lam_g0, f"the plugin returned code {code}")

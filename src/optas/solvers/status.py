@@ -17,6 +17,7 @@ SOLUTION, LAST_ITERATE, SEED = "solution", "last iterate", "seed"
 
 #: failure categories, from a backend's own status text (lower case, first match wins)
 _CATEGORIES: Tuple[Tuple[Tuple[str, ...], str], ...] = (
+    (("stopped without a status",), "backend error"),  # casadi_options.plugin_stats; before "max_iter"
     (("max_iter", "maximum_iterations", "maximum iterations", "max iter", "iteration limit", "maxiter",
       "max_iter_reached", "iterations exceeded", "maximum number of iterations"), "maximum iterations"),
     (("cputime", "walltime", "time limit", "time_limit", "timeout"), "time limit"),
