@@ -3,7 +3,7 @@
 
     python benchmarks/run.py                 # everything (about 10 minutes)
     python benchmarks/run.py --quick         # smoke test, well under a minute or two
-    python benchmarks/run.py --only fig8     # one case group (fig8, tracik, long_horizon, mpc)
+    python benchmarks/run.py --only fig8     # case groups (fig8, tracik, long_horizon, mpc, arm_mpc)
     python benchmarks/run.py --no-published  # ours (and TracIK) only
     python benchmarks/run.py --report-only   # re-print the tables/plots from saved JSONs
 
@@ -35,10 +35,11 @@ RESULTS = HERE / "results"
 PUB_VENV = HERE / ".venv-published"
 OURS_VENV = ROOT / ".venv"
 
-GROUPS = ("fig8", "tracik", "long_horizon", "mpc")
+GROUPS = ("fig8", "tracik", "long_horizon", "mpc", "arm_mpc")
 FIG8_SOLVERS = ("slsqp", "ipopt", "sqpmethod", "fast")
 LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for long horizons
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
+ARM_MPC_SOLVERS = ("ipopt", "fast")  # fast = setup("auto"); the published package runs IPOPT only
 
 
 # --------------------------------------------------------------------------
@@ -121,6 +122,11 @@ def plan(args) -> list[dict]:
             for impl in impls:
                 jobs.append(dict(group="mpc", key=f"mpc_{s}", impl=impl, script="mpc_point_mass.py",
                                  argv=["--solver", s, "--cycles", str(mpc_cycles)]))
+    if "arm_mpc" in only:
+        for s in ARM_MPC_SOLVERS:
+            for impl in (impls if s == "ipopt" else ["ours"]):
+                jobs.append(dict(group="arm_mpc", key=f"arm_mpc_{s}", impl=impl, script="arm_mpc.py",
+                                 argv=["--solver", s, "--cycles", str(args.arm_cycles or (20 if quick else 200))]))
     return jobs
 
 
@@ -207,7 +213,7 @@ def stats_ms(d):
 
     c = np.asarray(cyc(d)) * 1e3
     return {"median": float(np.median(c)), "mean": float(c.mean()), "std": float(c.std()),
-            "p95": float(np.percentile(c, 95)), "n": int(c.size)}
+            "p95": float(np.percentile(c, 95)), "p99": float(np.percentile(c, 99)), "n": int(c.size)}
 
 
 def cell(d, what):
@@ -269,6 +275,34 @@ def fit_exponent(Ts, ys):
     x = np.log([p[0] for p in pts])
     y = np.log([p[1] for p in pts])
     return float(np.polyfit(x, y, 1)[0])
+
+
+def targets_rows() -> list[list[str]]:
+    """Issue 16's targets against this run's JSONs (rows only for the cases that ran)."""
+    rows = []
+
+    def add(target, value, ok):
+        rows.append([target, value, "yes" if ok else "NO"])
+
+    fast, ipopt_ours = load("ours", "arm_mpc_fast"), load("ours", "arm_mpc_ipopt")
+    pub = load("published", "arm_mpc_ipopt")
+    if fast and fast.get("status") == "ok":
+        t = stats_ms(fast)
+        add("arm MPC auto: median <= 1 ms", f"{t['median']:.2f} ms", t["median"] <= 1.0)
+        add("arm MPC auto: p99 <= 2 ms", f"{t['p99']:.2f} ms", t["p99"] <= 2.0)
+        add("arm MPC auto: every cycle solved", solved_cell(fast), all(fast["solved"]))
+        add("arm MPC auto: obstacle violated by <= 1 mm", f"{1e3 * min(fast['clearance_m']):.3f} mm",
+            min(fast["clearance_m"]) >= -1e-3)
+        ref = ipopt_ours if ipopt_ours and ipopt_ours.get("status") == "ok" else None
+        if ref:
+            e_fast = sum(fast["pos_err_m"]) / len(fast["pos_err_m"])
+            e_ref = sum(ref["pos_err_m"]) / len(ref["pos_err_m"])
+            add("arm MPC auto: tracking within 10 % of IPOPT's", f"{1e3 * e_fast:.1f} / {1e3 * e_ref:.1f} mm",
+                e_fast <= 1.1 * e_ref)
+        if pub and pub.get("status") == "ok":
+            r = stats_ms(pub)["median"] / t["median"]
+            add("arm MPC auto: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
+    return rows
 
 
 def report(jobs) -> str:
@@ -360,6 +394,28 @@ def report(jobs) -> str:
         header = ["MPC [ms/cycle]", "pub med", "pub mean", "pub p95", "ours med", "ours mean", "ours p95",
                   "ratio med", "ratio mean", "ratio p95", "solved pub/ours"]
         sections.append(("point-mass MPC (T=20): per-cycle time, ms; ratio = published / ours", rows, header))
+
+    arm = keys_by_group.get("arm_mpc", [])
+    if arm:
+        rows = []
+        for key in arm:
+            for impl in ("published", "ours"):
+                d = load(impl, key)
+                if d is None:
+                    continue
+                if d.get("status") != "ok":
+                    rows.append([key.replace("arm_mpc_", ""), impl, d.get("status"), "", "", "", "", "", ""])
+                    continue
+                rows.append([key.replace("arm_mpc_", ""), impl, cell(d, "median"), cell(d, "p99"), solved_cell(d),
+                             f"{1e3 * sum(d['pos_err_m']) / len(d['pos_err_m']):.1f}",
+                             f"{1e3 * min(d['clearance_m']):.3f}", f"{d['setup_s']:.1f}",
+                             (d.get("solver_desc") or "")[:60]])
+        sections.append(("arm MPC (KUKA LWR, T=20, sphere obstacle): per-cycle time, ms; tracking error = mean "
+                         "end-effector distance to the target; clearance < 0: inside the sphere",
+                         rows, ["arm MPC", "impl", "med ms", "p99 ms", "solved", "mean err mm", "min clear mm",
+                                "setup s", "configuration"]))
+        sections.append(("issue 16 targets, measured in this run", targets_rows(),
+                         ["target", "measured", "holds"]))
 
     loads = []
     for j in jobs:
@@ -542,6 +598,7 @@ def main(argv=None) -> int:
     ap.add_argument("--report-only", action="store_true", help="only re-print tables and plots from saved JSONs")
     ap.add_argument("--cycles", type=int, help="fig-8 cycles (default 2000, quick 50)")
     ap.add_argument("--mpc-cycles", type=int, help="MPC cycles (default 300, quick 30)")
+    ap.add_argument("--arm-cycles", type=int, help="arm-MPC cycles (default 200, quick 20)")
     ap.add_argument("--T", help="long-horizon T values, comma-separated (default 50,100,200,400; quick 10,20)")
     ap.add_argument("--clock", choices=["cpu", "wall"], default="cpu",
                     help="which per-cycle clock the tables and plots use (both are recorded; default cpu)")

@@ -61,8 +61,9 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
         confirmed, xs, viol = native.solve(X0, P)
         x[:] = xs
         violation[:] = viol
+        words = f"solved (KKT and bounds checked, {native.parallelization} map)"
         for i in np.flatnonzero(confirmed):
-            success[i], status[i] = True, "solved (KKT and bounds checked, thread map)"
+            success[i], status[i] = True, words
         todo = np.flatnonzero(~confirmed)  # the plugin's own words for the rest
     raised = solver.error_on_fail
     solver.error_on_fail = False  # a failed entry is an answer of the batch, never an exception

@@ -87,7 +87,13 @@ class Engine:
 
 
 class Serial(Engine):
-    """This process, entry after entry, on the caller's solver."""
+    """This process, on the caller's solver: a chunk is one native call of CasADi's serial map over
+    the whole solve where the plugin gives the same answers that way (:func:`~optas.batch.native.thread_safety`),
+    entry after entry otherwise; either way an entry the map cannot confirm is solved again alone.
+
+    The serial map costs a Python-level solve per entry less: on the pose IK of
+    ``benchmarks/cases/batch_ik.py``, 0.19 ms of a 1.3 ms entry.
+    """
 
     name = "serial"
 
@@ -95,9 +101,12 @@ class Serial(Engine):
         super().__init__(1)
 
     def run(self, job: Job) -> List[ChunkResult]:
+        from .native import serial_native
+
+        native = serial_native(job.solver)
         out = []
         for start, P, X0 in job.chunks:
-            out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, worker="local",
+            out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
                                    accept=job.accept))
             job.done(P.shape[0])
         return out
@@ -120,7 +129,7 @@ class Threads(Engine):
 
         key = id(job.solver)
         native = self._natives.get(key)
-        if native is None or native.solver is not job.solver:
+        if native is None or not native.is_for(job.solver):
             native = NativeBatch(job.solver, self.workers)
             self._natives[key] = native
         out = []

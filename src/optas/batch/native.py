@@ -4,12 +4,14 @@ The native batch function takes an entry's seed and parameters and gives its
 solution, the scaled bound/constraint violation and two optimality measures
 of the returned point, all in one CasADi graph (numeric bounds and QP data →
 plugin → checks); ``Function.map(n, "thread", workers)`` runs a chunk of
-``n`` entries on every core at once.
+``n`` entries on every core at once, and the serial map a chunk as one call
+on one core (the serial engine).
 
 Inside a map the plugin cannot say whether it converged (its success flag is
 not an output), so the graph checks the answer itself: the Lagrangian's
-gradient ``∇f + Jᵀλ_g + λ_x`` (scaled by ``max(1, ‖∇f‖∞)``) within
-:data:`STATIONARITY_TOL`, every multiplier consistent with its bound
+gradient ``∇f + Jᵀλ_g + λ_x`` within sqpmethod's own ``tol_du`` (unscaled, as
+sqpmethod tests it; for QP plugins scaled by ``max(1, ‖∇f‖∞)``, within
+:data:`STATIONARITY_TOL`), every multiplier consistent with its bound
 (``min(|λ|, distance to the bound it pushes against)`` within the feasibility
 tolerance), and the feasibility check every solve uses. An entry that passes
 is solved; every other entry is solved again alone, through the solver's
@@ -69,6 +71,18 @@ def thread_safety(solver: Any) -> Optional[str]:
     return None
 
 
+def serial_native(solver: Any) -> Optional["NativeBatch"]:
+    """The serial-map batch function of ``solver``, built once per solver (``None`` where the plugin's
+    answers in a map are not known to equal its own: :func:`thread_safety`)."""
+    if thread_safety(solver) is not None:
+        return None
+    native = getattr(solver, "_serial_native", None)
+    if native is None or not native.is_for(solver):
+        native = NativeBatch(solver, 1, "serial")
+        solver._serial_native = native
+    return native
+
+
 class NativeBatch:
     """The thread-mapped batch function of a CasADi solver (see the module docstring).
 
@@ -84,9 +98,15 @@ class NativeBatch:
         if reason is not None:
             raise ValueError(f"threads engine: {reason}; use engine='processes'")
         self.solver = solver  # the solver this was built for
+        self._made_by = solver._make_plugin  # a new one per setup(): see is_for
         self.workers = int(workers)
         self.parallelization = parallelization
         self.tol = solver.feasibility_tol
+        # sqpmethod's own test (‖∇L‖∞ < tol_du, unscaled), so that the map confirms exactly the entries
+        # sqpmethod calls converged; for other plugins the scaled STATIONARITY_TOL
+        self._absolute_stationarity = solver._kind == "nlp" and solver.solver_name == "sqpmethod"
+        self._stationarity_tol = (float(solver._options.get("tol_du", 1e-6)) if self._absolute_stationarity
+                                  else STATIONARITY_TOL)
         opt = solver.opt
         with native_stdout_silenced():
             plugin = solver._make_plugin(dict(solver._options, error_on_fail=False))
@@ -103,6 +123,10 @@ class NativeBatch:
         self._f = cs.Function("optas_batch_entry", [x0, p], [r["x"], *checks])
         self._maps: Dict[int, cs.Function] = {}
 
+    def is_for(self, solver: Any) -> bool:
+        """True while ``solver`` is set up as when this was built (same plugin factory and tolerance)."""
+        return self.solver is solver and self._made_by is solver._make_plugin and self.tol == solver.feasibility_tol
+
     def solve(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(confirmed, x, violation)`` for rows of ``X0`` and ``P``; ``confirmed`` False where the
         entry must be solved again alone (all of them when the map call raised)."""
@@ -112,11 +136,15 @@ class NativeBatch:
             mapped = self._maps[n] = (self._f.map(n, "thread", self.workers) if self.parallelization == "thread"
                                       else self._f.map(n))
         try:
-            x, violation, stationarity, complementarity = (np.asarray(v.full()) for v in mapped(X0.T, P.T))
+            x, violation, stationarity, size, complementarity = (np.asarray(v.full()).ravel() if i else
+                                                                 np.asarray(v.full())
+                                                                 for i, v in enumerate(mapped(X0.T, P.T)))
         except RuntimeError:
             return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
-        violation, stationarity, complementarity = violation.ravel(), stationarity.ravel(), complementarity.ravel()
-        confirmed = (violation <= self.tol) & (stationarity <= STATIONARITY_TOL) & (complementarity <= self.tol)
+        if not self._absolute_stationarity:
+            stationarity = stationarity / size
+        confirmed = ((violation <= self.tol) & (stationarity <= self._stationarity_tol)
+                     & (complementarity <= self.tol))
         return confirmed, x.T, violation
 
 
@@ -129,9 +157,11 @@ def _checks(opt: Optimization) -> cs.Function:
     violation = violation_measure(r, lo, up)
     grad_f = cs.gradient(opt.cost, x)
     grad_lag = grad_f + (cs.mtimes(cs.jacobian(opt.g, x).T, lam_g) if opt.ng else 0) + lam_x
-    stationarity = cs.mmax(cs.fabs(grad_lag)) / cs.fmax(1.0, cs.mmax(cs.fabs(grad_f)))
+    stationarity = cs.mmax(cs.fabs(grad_lag))  # scaled, or not, by the caller (see NativeBatch)
+    grad_f_size = cs.fmax(1.0, cs.mmax(cs.fabs(grad_f)))
     lam = cs.vertcat(lam_x, lam_g)
     # a positive multiplier pushes against the upper bound, a negative one against the lower
     distance = cs.if_else(lam > 0, up - r, r - lo) / cs.fmax(1.0, cs.fabs(r))
     complementarity = cs.mmax(cs.vertcat(cs.SX(0), cs.fmin(cs.fabs(lam), distance)))
-    return cs.Function("optas_batch_checks", [x, p, lam_g, lam_x], [violation, stationarity, complementarity])
+    return cs.Function("optas_batch_checks", [x, p, lam_g, lam_x],
+                       [violation, stationarity, grad_f_size, complementarity])
