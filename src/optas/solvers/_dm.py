@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-from typing import Optional
+from typing import Optional, Tuple
 
 import casadi as cs
 import numpy as np
@@ -37,6 +37,19 @@ def _new_dm(sparsity: cs.Sparsity) -> cs.DM:
 
 def _nonzeros_address(dm: cs.DM) -> int:
     return _U64.from_address(int(dm.this) + _BEGIN).value
+
+
+#: a ``DM``'s sparsity node sits in its second word, and the node's pattern vector
+#: ``[nrow, ncol, colind…, row…]`` starts at the node's fourth word (checked by :func:`fast_path_works`)
+_NODE, _PATTERN = _WORD, 3 * _WORD
+_PAIR = ctypes.c_int64 * 2
+
+
+def _shape(dm: cs.DM) -> Tuple[int, int]:
+    """``dm.shape`` read from its sparsity's pattern (SWIG's ``shape`` costs about 8 µs, this 1 µs)."""
+    node = _U64.from_address(int(dm.this) + _NODE).value
+    m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)
+    return m, n
 
 
 @functools.cache
@@ -62,7 +75,9 @@ def fast_path_works() -> bool:
             return False
         source = np.array([4.0, 5.0, -6.0])
         ctypes.memmove(begin, source.ctypes.data, 24)
-        return bool(fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp)
+        if not (fresh.nonzeros() == [4.0, 5.0, -6.0] and fresh.sparsity() == sp):
+            return False
+        return all(_shape(cs.DM(np.ones(shape))) == shape for shape in ((3, 1), (2, 5), (1, 4), (6, 3)))
     except Exception:
         return False
 
@@ -110,19 +125,18 @@ class DMView:
 
 
 def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
-    """The values of a dense ``dm`` as a new ``size1 × size2`` array, copied straight from its nonzeros.
+    """The values of a dense ``dm`` as a new ``size1 × size2`` array (read-only).
 
     ``None`` when that is not possible (a sparse ``DM``, or :func:`fast_path_works` found another
-    layout); the caller then converts the ordinary way. ``DM.full()`` costs about 5 µs through
-    SWIG; a control loop that passes DM seeds and parameters pays it for every one.
+    layout); the caller then converts the ordinary way. Through SWIG, ``DM.full()`` and
+    ``dm.shape`` each cost several µs (10 and 8 on a loaded 2-core machine); this reads the shape
+    from the sparsity and the values as ``dm.nonzeros()``, in about a third of the time, which a
+    control loop that passes DM seeds and parameters pays for every one.
     """
     if not fast_path_works():
         return None
-    m, n = dm.shape
-    begin = _nonzeros_address(dm)
-    nnz = (_U64.from_address(int(dm.this) + _END).value - begin) >> 3
-    if nnz != m * n:
+    m, n = _shape(dm)
+    values = dm.nonzeros()  # a list through SWIG: 2 µs, against 10 µs for DM.full()
+    if len(values) != m * n:
         return None
-    out = np.empty((m, n), order="F")
-    ctypes.memmove(out.ctypes.data, begin, 8 * nnz)
-    return out
+    return np.array(values).reshape((n, m)).T
