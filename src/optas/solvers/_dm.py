@@ -54,7 +54,8 @@ def _shape(dm: cs.DM) -> Tuple[int, int]:
 
 @functools.cache
 def fast_path_works() -> bool:
-    """True when a ``DM``'s nonzeros are where :class:`DMView` writes them (checked once)."""
+    """True when a ``DM``'s nonzeros are where :class:`DMView` writes them and its shape where
+    :func:`_shape` reads it (checked once)."""
     if _WORD != 8 or not hasattr(cs._casadi, "DM_swiginit"):
         return False
     try:
@@ -125,7 +126,7 @@ class DMView:
 
 
 def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
-    """The values of a dense ``dm`` as a new ``size1 × size2`` array (read-only).
+    """The values of a dense ``dm`` as a new ``size1 × size2`` array.
 
     ``None`` when that is not possible (a sparse ``DM``, or :func:`fast_path_works` found another
     layout); the caller then converts the ordinary way. Through SWIG, ``DM.full()`` and
