@@ -86,6 +86,16 @@ class Engine:
         return f"{type(self).__name__}(workers={self.workers})"
 
 
+def _solve_here(job: Job, native: Optional[NativeBatch]) -> List[ChunkResult]:
+    """Every chunk of ``job`` in this process, on the caller's solver (``native``: its batch function)."""
+    out = []
+    for start, P, X0 in job.chunks:
+        out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
+                               accept=job.accept))
+        job.done(P.shape[0])
+    return out
+
+
 class Serial(Engine):
     """This process, on the caller's solver: a chunk is one native call of CasADi's serial map over
     the whole solve where the plugin gives the same answers that way (:func:`~optas.batch.native.thread_safety`),
@@ -104,12 +114,7 @@ class Serial(Engine):
         from .native import serial_native
 
         native = serial_native(job.solver)
-        out = []
-        for start, P, X0 in job.chunks:
-            out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
-                                   accept=job.accept))
-            job.done(P.shape[0])
-        return out
+        return _solve_here(job, native)
 
 
 class Threads(Engine):
@@ -132,12 +137,7 @@ class Threads(Engine):
         if native is None or not native.is_for(job.solver):
             native = NativeBatch(job.solver, self.workers)
             self._natives[key] = native
-        out = []
-        for start, P, X0 in job.chunks:
-            out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
-                                   accept=job.accept))
-            job.done(P.shape[0])
-        return out
+        return _solve_here(job, native)
 
     def close(self) -> None:
         self._natives.clear()

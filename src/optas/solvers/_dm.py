@@ -140,4 +140,5 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
     values = dm.nonzeros()  # a list through SWIG: 2 µs, against 10 µs for DM.full()
     if len(values) != m * n:
         return None
-    return np.array(values).reshape((n, m)).T
+    out: np.ndarray = np.array(values).reshape((n, m)).T
+    return out
