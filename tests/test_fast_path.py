@@ -188,9 +188,11 @@ def test_compiled_nlp_derivatives_match_and_are_cached(plugin, options, compiled
     assert sorted(compiled_nlp.options) == compiled_options
     plain = optas.CasADiSolver(opt).setup(plugin, options)
     compiled = optas.CasADiSolver(opt).setup(plugin, options, fast=True, compile=True)
-    assert compiled._fast.compiled == "problem functions"
+    # sqpmethod over qrqp: its whole loop is generated too (optas.solvers.whole_loop), a library of its own
+    whole_loop = plugin == "sqpmethod" and options.get("qpsol") == "qrqp"
+    assert compiled._fast.compiled == ("solver loop and problem functions" if whole_loop else "problem functions")
     libraries = sorted(codegen.cache_dir().glob("optas_nlp_*.so"))
-    assert len(libraries) == 1
+    assert len(libraries) == 1 + whole_loop
     for value in (1.0, 1.2, 0.3):
         for solver in (plain, compiled):
             solver.reset_parameters({"a": value})

@@ -25,7 +25,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import casadi as cs
 
@@ -110,8 +110,12 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: S
 
 
 def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
-                   verbose: bool) -> Optional[Path]:
-    """Generate ``functions`` into one C file and compile it to ``<cache>/<stem>_<key>.so`` (reused when present)."""
+                   verbose: bool, patch: Optional[Callable[[str], str]] = None) -> Optional[Path]:
+    """Generate ``functions`` into one C file and compile it to ``<cache>/<stem>_<key>.so`` (reused when present).
+
+    ``patch`` rewrites the generated source before it is compiled (it raises ``ValueError`` when the
+    source is not what it expects; nothing is compiled then); its identity must be part of ``key``.
+    """
     compiler = find_compiler()
     if compiler is None:
         warnings.warn(f"optas: no C compiler found (set CC or install gcc); running {stem!r} interpreted",
@@ -131,6 +135,9 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
             cg.generate()
         finally:
             os.chdir(cwd)
+        if patch is not None:
+            path = Path(tmp) / source
+            path.write_text(patch(path.read_text()))
         partial = Path(tmp) / f"{stem}_{key}.so"
         cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), "-lm"]
         result = subprocess.run(cmd, capture_output=True, text=True)
@@ -147,9 +154,14 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
     return library
 
 
-def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False) -> cs.Function:
-    """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present."""
-    library = _build_library([f], function_hash(f, flags), f.name(), flags, verbose)
+def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False,
+                     patch: Optional[Callable[[str], str]] = None, patch_id: str = "") -> cs.Function:
+    """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present.
+
+    ``patch`` (named ``patch_id`` in the cache key) rewrites the generated source: see :func:`_build_library`.
+    """
+    library = _build_library([f], function_hash(f, flags, (patch_id,) if patch else ()), f.name(), flags, verbose,
+                             patch)
     return f if library is None else cs.external(f.name(), str(library))
 
 

@@ -11,6 +11,7 @@ the round and the batch's seed, so a retried chunk gives the same answers.
 
 from __future__ import annotations
 
+import contextlib
 from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
 
 import numpy as np
@@ -46,10 +47,18 @@ class ChunkResult(NamedTuple):
     built: bool = False
 
 
+#: the status of an entry the map could not confirm and that was not solved alone (yet)
+UNCONFIRMED = "not confirmed by the batch map"
+
+
 def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optional[NativeBatch] = None,
-                  accept: Accept = None) -> ChunkResult:
-    """Solve each row of ``P`` from the same row of ``X0`` (``native``: a thread-mapped batch function;
-    ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`)."""
+                  accept: Accept = None, alone: bool = True, mapped: bool = True) -> ChunkResult:
+    """Solve each row of ``P`` from the same row of ``X0`` (``native``: a mapped batch function;
+    ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`).
+
+    ``alone``: solve the entries the map could not confirm again one by one, through the solver's own
+    path (else they are failed, :data:`UNCONFIRMED`); ``mapped=False``: solve every entry alone.
+    """
     n = P.shape[0]
     x = np.empty((n, solver.opt.nx))
     success = np.zeros(n, dtype=bool)
@@ -57,7 +66,7 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
     violation = np.full(n, np.inf)
     status = [""] * n
     todo = np.arange(n)
-    if native is not None:
+    if native is not None and mapped:
         confirmed, xs, viol = native.solve(X0, P)
         x[:] = xs
         violation[:] = viol
@@ -65,20 +74,27 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
         for i in np.flatnonzero(confirmed):
             success[i], status[i] = True, words
         todo = np.flatnonzero(~confirmed)  # the plugin's own words for the rest
+        if not alone:
+            for i in todo:
+                status[i] = UNCONFIRMED
+            todo = todo[:0]
     raised = solver.error_on_fail
     solver.error_on_fail = False  # a failed entry is an answer of the batch, never an exception
     p_before, x0_before = solver._p.copy(), solver._x0.copy()  # the caller's seed and parameters stay
+    # entries the map rejected (now, or in the first round) skip a generated loop, which rejected them already
+    retrying = native.retrying() if native is not None else contextlib.nullcontext()
     try:
-        for i in todo:
-            solver._p[:] = P[i]
-            solver._x0[:] = X0[i]
-            x[i] = solver._solve_once()
-            st = solver.status
-            assert st is not None  # every solve leaves its status
-            # a failure's words are read now; a fast-path success's statistics are not (60 µs each)
-            success[i] = st.success
-            status[i] = st.status_if_read("solved (fast path)") if st.success else st.status
-            iterations[i], violation[i] = st.iterations_if_read(), st.max_violation
+        with retrying:
+            for i in todo:
+                solver._p[:] = P[i]
+                solver._x0[:] = X0[i]
+                x[i] = solver._solve_once()
+                st = solver.status
+                assert st is not None  # every solve leaves its status
+                # a failure's words are read now; a fast-path success's statistics are not (60 µs each)
+                success[i] = st.success
+                status[i] = st.status_if_read("solved (fast path)") if st.success else st.status
+                iterations[i], violation[i] = st.iterations_if_read(), st.max_violation
     finally:
         solver.error_on_fail = raised
         solver._p[:], solver._x0[:] = p_before, x0_before
@@ -94,11 +110,13 @@ def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarr
                 seed: int) -> np.ndarray:
     """Seeds for multi-start round ``round_`` of batch ``entries``: uniform within the finite bounds
     at each entry's parameters, and the entry's seed plus unit Gaussian noise where a bound is infinite."""
-    bounds = solver.opt.bounds_function()
     out = np.empty_like(X0)
-    for k, (entry, p, x0) in enumerate(zip(entries, P, X0)):
+    if not len(entries):
+        return out
+    # the bounds of every entry in one mapped call (per entry, a call costs more than the restart's solve)
+    lower, upper = (np.asarray(b).T for b in solver.opt.bounds_function().map(len(entries))(P.T)[:2])
+    for k, (entry, lbx, ubx, x0) in enumerate(zip(entries, lower, upper, X0)):
         rng = np.random.default_rng([int(seed), int(entry), int(round_)])
-        lbx, ubx = (np.asarray(b).ravel() for b in bounds(p)[:2])
         finite = np.isfinite(lbx) & np.isfinite(ubx)
         out[k] = np.where(finite, rng.uniform(np.where(finite, lbx, 0.0), np.where(finite, ubx, 1.0)),
                           x0 + rng.standard_normal(x0.size))
@@ -109,15 +127,21 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
                 native: Optional[NativeBatch] = None, worker: str = "", built: bool = False,
                 accept: Accept = None) -> ChunkResult:
     """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
-    of restarts for the failed ones; a restart's answer replaces the entry's when it solves."""
-    result = solve_entries(solver, P, X0, native, accept)
+    of restarts for the failed ones; a restart's answer replaces the entry's when it solves.
+
+    With restarts ahead, entries the map could not confirm are not solved alone at once: only a
+    final failure's words are ever read, so those entries that no round solves are solved alone
+    from their own seed at the end (their answer and status then are exactly ``solve()``'s); a
+    restart's rejected entries are just failed, as the next round restarts them.
+    """
+    result = solve_entries(solver, P, X0, native, accept, alone=not multistart)
     restarts = 0
     for round_ in range(1, multistart + 1):
         failed = np.flatnonzero(~result.success)
         if not failed.size:
             break
         seeds = fresh_seeds(solver, P[failed], X0[failed], start + failed, round_, seed)
-        again = solve_entries(solver, P[failed], seeds, native, accept)
+        again = solve_entries(solver, P[failed], seeds, native, accept, alone=False)
         restarts += failed.size
         for j, i in enumerate(failed):
             if again.success[j]:
@@ -126,6 +150,12 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
                 result.status[i] = f"{again.status[j]} (restart {round_})"
                 result.iterations[i] = again.iterations[j]
                 result.max_violation[i] = again.max_violation[j]
+    unsolved = np.array([i for i, words in enumerate(result.status) if words == UNCONFIRMED], dtype=int)
+    if unsolved.size:
+        final = solve_entries(solver, P[unsolved], X0[unsolved], native, accept, mapped=False)
+        for j, i in enumerate(unsolved):
+            result.x[i], result.success[i], result.status[i] = final.x[j], final.success[j], final.status[j]
+            result.iterations[i], result.max_violation[i] = final.iterations[j], final.max_violation[j]
     return result._replace(start=start, restarts=restarts, worker=worker, built=built)
 
 

@@ -11,7 +11,7 @@ Inside a map the plugin cannot say whether it converged (its success flag is
 not an output), so the graph checks the answer itself: the Lagrangian's
 gradient ``∇f + Jᵀλ_g + λ_x`` within sqpmethod's own ``tol_du`` (unscaled, as
 sqpmethod tests it; for QP plugins scaled by ``max(1, ‖∇f‖∞)``, within
-:data:`STATIONARITY_TOL`), every multiplier consistent with its bound
+:data:`optas.solvers.whole_loop.STATIONARITY_TOL`), every multiplier consistent with its bound
 (``min(|λ|, distance to the bound it pushes against)`` within the feasibility
 tolerance), and the feasibility check every solve uses. An entry that passes
 is solved; every other entry is solved again alone, through the solver's
@@ -26,21 +26,17 @@ are run that way (:func:`thread_safety`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Dict, Optional, Tuple
+import contextlib
+from typing import TYPE_CHECKING, Any, ContextManager, Dict, Optional, Tuple
 
 import casadi as cs
 import numpy as np
 
-from ..optimization import violation_measure
 from ..solvers.casadi_options import native_stdout_silenced
+from ..solvers.whole_loop import KKTTest, kkt_checks, lock_for
 
 if TYPE_CHECKING:
-    from ..optimization import Optimization
     from ..solvers.casadi_solver import CasADiSolver
-
-#: the scaled Lagrangian gradient of a confirmed answer: sqpmethod's own default ``tol_du``, so an
-#: answer sqpmethod calls converged passes, and the few it does not and this would, are rare
-STATIONARITY_TOL = 1e-6
 
 #: conic plugins whose thread map gave answers bit-identical to serial here (tests/test_batch.py);
 #: not osqp: its plugin warm-starts each memory from that memory's last solve, so answers depend on
@@ -68,6 +64,9 @@ def thread_safety(solver: Any) -> Optional[str]:
     if inner not in THREAD_SAFE_QP:
         return f"{name!r} over {inner!r}: its QP plugin is not among those tested thread-safe here " \
                f"({', '.join(THREAD_SAFE_QP)})"
+    loop = solver._fast.loop if solver._fast is not None else None
+    if loop is not None and not loop.thread_safe:
+        return "its generated solver loop could not be made reentrant (optas.solvers.whole_loop)"
     return None
 
 
@@ -104,10 +103,17 @@ class NativeBatch:
         self.tol = solver.feasibility_tol
         # sqpmethod's own test (‖∇L‖∞ < tol_du, unscaled), so that the map confirms exactly the entries
         # sqpmethod calls converged; for other plugins the scaled STATIONARITY_TOL
-        self._absolute_stationarity = solver._kind == "nlp" and solver.solver_name == "sqpmethod"
-        self._stationarity_tol = (float(solver._options.get("tol_du", 1e-6)) if self._absolute_stationarity
-                                  else STATIONARITY_TOL)
+        self._kkt = KKTTest.of(solver._kind, solver.solver_name, solver._options, self.tol)
         opt = solver.opt
+        self._sizes = (opt.nx, opt.ng)
+        # a generated whole loop (optas.solvers.whole_loop) is mapped itself: one C call per chunk
+        loop = solver._fast.loop if solver._fast is not None else None
+        self._loop = loop.function if loop is not None else None
+        self._loop_lock: ContextManager = (lock_for(loop.function) if loop is not None and not loop.thread_safe
+                                           else contextlib.nullcontext())
+        self._maps: Dict[int, cs.Function] = {}
+        if self._loop is not None:
+            return
         with native_stdout_silenced():
             plugin = solver._make_plugin(dict(solver._options, error_on_fail=False))
         x0, p = cs.MX.sym("x0", opt.nx), cs.MX.sym("p", opt.np)
@@ -119,9 +125,14 @@ class NativeBatch:
         else:
             r = plugin(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             lam_g = r["lam_g"]
-        checks = _checks(opt)(r["x"], p, lam_g, r["lam_x"])
+        checks = kkt_checks(opt)(r["x"], p, lam_g, r["lam_x"])
         self._f = cs.Function("optas_batch_entry", [x0, p], [r["x"], *checks])
-        self._maps: Dict[int, cs.Function] = {}
+
+    def retrying(self) -> ContextManager:
+        """Where the rejected entries of :meth:`solve` are solved again alone: with a generated loop, the
+        solver's own path after that loop (which rejected them already), else the solver's whole path."""
+        fast = self.solver._fast
+        return fast.after_loop() if self._loop is not None and fast is not None else contextlib.nullcontext()
 
     def is_for(self, solver: Any) -> bool:
         """True while ``solver`` is set up as when this was built (same plugin factory and tolerance)."""
@@ -131,6 +142,8 @@ class NativeBatch:
         """``(confirmed, x, violation)`` for rows of ``X0`` and ``P``; ``confirmed`` False where the
         entry must be solved again alone (all of them when the map call raised)."""
         n = P.shape[0]
+        if self._loop is not None:
+            return self._solve_loop(X0, P)
         mapped = self._maps.get(n)
         if mapped is None:
             mapped = self._maps[n] = (self._f.map(n, "thread", self.workers) if self.parallelization == "thread"
@@ -141,27 +154,22 @@ class NativeBatch:
                                                                  for i, v in enumerate(mapped(X0.T, P.T)))
         except RuntimeError:
             return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
-        if not self._absolute_stationarity:
-            stationarity = stationarity / size
-        confirmed = ((violation <= self.tol) & (stationarity <= self._stationarity_tol)
-                     & (complementarity <= self.tol))
-        return confirmed, x.T, violation
+        return self._kkt.confirmed(violation, stationarity, size, complementarity), x.T, violation
 
-
-def _checks(opt: Optimization) -> cs.Function:
-    """``(x, p, λ_g, λ_x) → (violation, stationarity, complementarity)`` of the standard form."""
-    x, p = opt.x, opt.p
-    lam_g, lam_x = cs.SX.sym("lam_g", opt.ng), cs.SX.sym("lam_x", opt.nx)
-    r = cs.vertcat(x, opt.g)
-    lo, up = cs.vertcat(opt.lbx, opt.lbg), cs.vertcat(opt.ubx, opt.ubg)
-    violation = violation_measure(r, lo, up)
-    grad_f = cs.gradient(opt.cost, x)
-    grad_lag = grad_f + (cs.mtimes(cs.jacobian(opt.g, x).T, lam_g) if opt.ng else 0) + lam_x
-    stationarity = cs.mmax(cs.fabs(grad_lag))  # scaled, or not, by the caller (see NativeBatch)
-    grad_f_size = cs.fmax(1.0, cs.mmax(cs.fabs(grad_f)))
-    lam = cs.vertcat(lam_x, lam_g)
-    # a positive multiplier pushes against the upper bound, a negative one against the lower
-    distance = cs.if_else(lam > 0, up - r, r - lo) / cs.fmax(1.0, cs.fabs(r))
-    complementarity = cs.mmax(cs.vertcat(cs.SX(0), cs.fmin(cs.fabs(lam), distance)))
-    return cs.Function("optas_batch_checks", [x, p, lam_g, lam_x],
-                       [violation, stationarity, grad_f_size, complementarity])
+    def _solve_loop(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`solve` through the serial map of the generated loop, from zero multipliers."""
+        assert self._loop is not None
+        n = P.shape[0]
+        nx, ng = self._sizes
+        mapped = self._maps.get(n)
+        if mapped is None:
+            mapped = self._maps[n] = (self._loop.map(n, "thread", self.workers) if self.parallelization == "thread"
+                                      else self._loop.map(n))
+        Z = np.vstack([X0.T, P.T, np.zeros((nx + ng, n))])
+        try:
+            with self._loop_lock:
+                out = np.asarray(mapped(Z).full())
+        except RuntimeError:
+            return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
+        violation, stationarity, size, complementarity = out[-4:]
+        return self._kkt.confirmed(violation, stationarity, size, complementarity), out[:nx].T.copy(), violation

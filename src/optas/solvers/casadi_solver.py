@@ -129,7 +129,9 @@ class CasADiSolver(Solver):
         if fast:
             from .fast_path import FastCall
 
-            self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile))
+            self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile),
+                                  plugin_name=solver_name, feasibility_tol=self.feasibility_tol,
+                                  make_sx_plugin=self._make_sx_plugin if self._kind == "nlp" else None)
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
         else:
@@ -167,6 +169,9 @@ class CasADiSolver(Solver):
         options.setdefault("calc_lam_p", False)
         options.setdefault("print_time", False)  # every nlpsol prints a timing table per solve by default
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
+        sx_nlp = dict(nlp)
+        # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
+        self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
         if compile:
             from ..codegen import compiled_nlp
 

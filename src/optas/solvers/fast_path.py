@@ -21,8 +21,9 @@ iterate. A success is measured by the check like any other
 
 from __future__ import annotations
 
+import contextlib
 import warnings
-from typing import Callable, List, Optional, Tuple
+from typing import Callable, ContextManager, Iterator, List, Optional, Tuple
 
 import casadi as cs
 import numpy as np
@@ -32,6 +33,7 @@ from ..optimization import Optimization, violation_measure
 from ._numeric import BufferedFunction
 from .casadi_options import native_stdout_silenced
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
+from .whole_loop import GeneratedLoop, KKTTest, generated_nlp_loop, lock_for
 
 #: the plugin's numeric inputs that the data function provides, in its output order
 # (for a QP, "b" — the constant of the linear rows g = A x + b — goes to the check only)
@@ -54,7 +56,8 @@ class FastCall:
     """
 
     def __init__(self, opt: Optimization, kind: str, make_plugin: Callable[[dict], cs.Function], options: dict,
-                 compile: bool = False):
+                 compile: bool = False, plugin_name: str = "",
+                 make_sx_plugin: Optional[Callable[[dict], cs.Function]] = None, feasibility_tol: float = 1e-6):
         self.kind = kind
         options = dict(options)
         options["error_on_fail"] = True
@@ -69,6 +72,19 @@ class FastCall:
         if compile and not want:
             warnings.warn("optas: no C compiler found; the fast path runs interpreted", RuntimeWarning, stacklevel=3)
         self._single: Optional[BufferedFunction] = None
+        #: the generated whole solve of an NLP (see :mod:`optas.solvers.whole_loop`) and the test of its answers
+        self.loop: Optional[GeneratedLoop] = None
+        self.kkt = KKTTest.of(kind, plugin_name, options, feasibility_tol)
+        self._loop_lock: ContextManager = contextlib.nullcontext()
+        self._skip_loop = False
+        if want and kind == "nlp" and make_sx_plugin is not None:
+            with native_stdout_silenced():
+                self.loop = generated_nlp_loop(opt, plugin_name, make_sx_plugin, options)
+            if self.loop is not None:
+                self._single = BufferedFunction(self.loop.function)
+                if not self.loop.thread_safe:
+                    self._loop_lock = lock_for(self.loop.function)
+                self.compiled = "solver loop and problem functions"
         if want and kind == "qp":
             try:  # the whole solve, plugin loop included, as one C library
                 self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check)))
@@ -154,8 +170,22 @@ class FastCall:
 
     # ------------------------------------------------------------------- solving
 
+    @contextlib.contextmanager
+    def after_loop(self) -> Iterator[None]:
+        """Within: solves skip the generated loop, for entries whose loop answer was already rejected
+        (a batch's map ran it): the loop is deterministic, so running it again would only repeat that."""
+        self._skip_loop = True
+        try:
+            yield
+        finally:
+            self._skip_loop = False
+
     def __call__(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
         """``(x, lam_x, lam_g, report)`` of one solve from seeds ``x0``, ``lam_x0``, ``lam_g0`` at parameters ``p``."""
+        if self._skip_loop:
+            return self._call_chain(x0, p, lam_x0, lam_g0)
+        if self.loop is not None:
+            return self._call_loop(x0, p, lam_x0, lam_g0)
         if self._single is not None:
             return self._call_single(x0, p, lam_x0, lam_g0)
         return self._call_chain(x0, p, lam_x0, lam_g0)
@@ -210,8 +240,26 @@ class FastCall:
             # A failed generated loop leaves its outputs as they were: ask the interpreted plugin why.
             return self._call_chain(x0, p, lam_x0, lam_g0)
         out = self._single.outputs[0]
-        report = BackendReport(True, "solved (compiled solver loop)", {}, SOLUTION, max_violation=float(out[-1]))
-        return out[:nx].copy(), out[nx: 2 * nx].copy(), out[2 * nx: 2 * nx + ng].copy(), report
+        return self._single_result(out, x0, p, lam_x0, lam_g0)
+
+    def _call_loop(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
+        with self._loop_lock:
+            return self._call_single(x0, p, lam_x0, lam_g0)
+
+    def _single_result(self, out: np.ndarray, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray,
+                       lam_g0: np.ndarray) -> FastResult:
+        nx, _, _, ng = self._sizes
+        x, lam_x, lam_g = out[:nx].copy(), out[nx: 2 * nx].copy(), out[2 * nx: 2 * nx + ng].copy()
+        if self.loop is None:  # a QP's loop reports failure by its return code
+            report = BackendReport(True, "solved (compiled solver loop)", {}, SOLUTION, max_violation=float(out[-1]))
+            return x, lam_x, lam_g, report
+        violation, stationarity, size, complementarity = out[-4:]
+        if not self.kkt.confirmed(violation, stationarity, size, complementarity):
+            # the generated loop returns 0 whatever happened: the plugin says what it was
+            return self._call_chain(x0, p, lam_x0, lam_g0)
+        report = BackendReport(True, "solved (compiled solver loop, KKT checked)", {}, SOLUTION,
+                               max_violation=float(violation))
+        return x, lam_x, lam_g, report
 
 
 def _message(e: Exception) -> str:

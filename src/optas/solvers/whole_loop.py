@@ -1,0 +1,201 @@
+"""A small NLP's whole solve as one generated C function, which checks its own answer.
+
+CasADi generates C for sqpmethod's whole loop (over qrqp), problem functions
+and plugin together. On the KUKA LWR pose IK that loop solves in 0.49 ms
+against 0.85 ms for the interpreted loop over compiled problem functions, with
+bit-identical iterates. Two things about that code decide how it is used:
+
+* It returns 0 whatever happened: a loop that stopped at ``max_iter`` looks
+  like a solution. So the function also returns the KKT measures of its
+  answer (:func:`kkt_checks`), and :class:`KKTTest` confirms an answer only
+  when they pass: sqpmethod's own ``‖∇L‖∞ < tol_du``, unscaled as sqpmethod
+  tests it, and every multiplier consistent with its bound. The caller solves
+  any other entry again through the interpreted plugin, which then reports
+  its own status.
+* It keeps sqpmethod's working data (pointers into the caller's work arrays,
+  set at every call) in a static array, one slot per memory, and CasADi's
+  thread map runs every thread on the same slot: two threads overwrite each
+  other's pointers and crash (here, 7 of 8 runs of a 2-thread map of 2000
+  entries). :func:`reentrant` moves that struct onto the stack, which makes the
+  function reentrant: its thread map then gives answers bit-identical to its
+  serial map (60 of 60 runs). Where the generated source is not as expected,
+  the library is compiled unpatched, every call holds its lock
+  (:func:`lock_for`) and threads are refused.
+
+Only small problems get a generated loop: above :data:`MAX_INSTRUCTIONS`
+problem-function instructions, gcc's time grows while the loop's own overhead,
+which the generated code removes, becomes a small share of a solve.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import warnings
+from typing import Callable, Dict, NamedTuple, Optional
+
+import casadi as cs
+import numpy as np
+
+from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags
+from ..optimization import Optimization, violation_measure
+
+#: problem-function instructions (the plugin's own f, g and derivative functions) up to which the whole
+#: loop is generated
+MAX_INSTRUCTIONS = LARGE_CODE
+#: NLP plugins whose whole loop CasADi generates here, and whose generated iterates equal the interpreted ones
+GENERATED_LOOP_NLP = ("sqpmethod",)
+#: the plugin functions counted against MAX_INSTRUCTIONS
+_PLUGIN_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_jac_fg", "nlp_hess_l")
+#: the stationarity bound for plugins that do not test ‖∇L‖ themselves: scaled by max(1, ‖∇f‖∞)
+STATIONARITY_TOL = 1e-6
+
+#: the generated line that points sqpmethod's data at its static slot
+_STATIC_DATA = re.compile(r"struct casadi_sqpmethod_data\* d=&(\w+)_mem\[mem\];")
+#: names the patch in the cache key (a new patch must get a new name)
+PATCH_ID = "optas-reentrant-sqpmethod-1"
+#: memories the generated library may hand out (its default is one: a second solver of the same problem
+#: in one process would fail to get one)
+MAX_MEMORIES = 256
+
+
+class GeneratedLoop(NamedTuple):
+    """A generated whole solve (:func:`generated_nlp_loop`).
+
+    Attributes:
+        function: ``[x0; p; λ_x0; λ_g0] → [x; λ_x; λ_g; violation; stationarity; ‖∇f‖ scale;
+            complementarity]`` (one column in, one column out).
+        thread_safe: reentrant (:func:`reentrant` applied), so CasADi's thread map may run it.
+    """
+
+    function: cs.Function
+    thread_safe: bool
+
+
+def reentrant(source: str) -> str:
+    """``source`` with sqpmethod's per-call data on the stack instead of its static slot.
+
+    Raises:
+        ValueError: the source does not have exactly one such line, or it has other static data.
+    """
+    patched, count = _STATIC_DATA.subn("struct casadi_sqpmethod_data d_call;\n"
+                                       "  struct casadi_sqpmethod_data* d=&d_call;", source)
+    others = [ln for ln in re.findall(r"^static struct [^;(]*;", patched, re.M) if "casadi_sqpmethod_data" not in ln]
+    if count != 1 or others:
+        raise ValueError(f"unexpected generated sqpmethod: {count} data lines, other static data {others}")
+    return patched
+
+
+_LOCKS: Dict[str, threading.Lock] = {}
+_LOCKS_GUARD = threading.Lock()
+
+
+def lock_for(f: cs.Function) -> threading.Lock:
+    """The one lock of generated function ``f`` in this process (its static memory is shared)."""
+    with _LOCKS_GUARD:
+        return _LOCKS.setdefault(f.name(), threading.Lock())
+
+
+def kkt_checks(opt: Optimization) -> cs.Function:
+    """``(x, p, λ_g, λ_x) → (violation, stationarity, ‖∇f‖ scale, complementarity)`` of the standard form.
+
+    ``violation``: the scaled bound and constraint violation every solve is judged by;
+    ``stationarity``: ``‖∇f + Jᵀλ_g + λ_x‖∞``, unscaled (see :class:`KKTTest`);
+    ``complementarity``: the largest ``min(|λ|, distance to the bound it pushes against)``.
+    """
+    x, p = opt.x, opt.p
+    lam_g, lam_x = cs.SX.sym("lam_g", opt.ng), cs.SX.sym("lam_x", opt.nx)
+    r = cs.vertcat(x, opt.g)
+    lo, up = cs.vertcat(opt.lbx, opt.lbg), cs.vertcat(opt.ubx, opt.ubg)
+    violation = violation_measure(r, lo, up)
+    grad_f = cs.gradient(opt.cost, x)
+    grad_lag = grad_f + (cs.mtimes(cs.jacobian(opt.g, x).T, lam_g) if opt.ng else 0) + lam_x
+    stationarity = cs.mmax(cs.fabs(grad_lag))
+    grad_f_size = cs.fmax(1.0, cs.mmax(cs.fabs(grad_f)))
+    lam = cs.vertcat(lam_x, lam_g)
+    # a positive multiplier pushes against the upper bound, a negative one against the lower
+    distance = cs.if_else(lam > 0, up - r, r - lo) / cs.fmax(1.0, cs.fabs(r))
+    complementarity = cs.mmax(cs.vertcat(cs.SX(0), cs.fmin(cs.fabs(lam), distance)))
+    return cs.Function("optas_kkt_checks", [x, p, lam_g, lam_x],
+                       [violation, stationarity, grad_f_size, complementarity])
+
+
+class KKTTest(NamedTuple):
+    """When the KKT measures of :func:`kkt_checks` confirm an answer.
+
+    Attributes:
+        absolute: compare the stationarity unscaled (sqpmethod's own test) rather than divided by
+            ``max(1, ‖∇f‖∞)``.
+        stationarity_tol: its bound (sqpmethod: its ``tol_du``).
+        feasibility_tol: the bound of the violation and of the complementarity.
+    """
+
+    absolute: bool
+    stationarity_tol: float
+    feasibility_tol: float
+
+    @classmethod
+    def of(cls, kind: str, plugin: str, options: dict, feasibility_tol: float) -> "KKTTest":
+        """The test matching ``plugin``'s own convergence test, where known."""
+        if kind == "nlp" and plugin == "sqpmethod":
+            return cls(True, float(options.get("tol_du", 1e-6)), float(feasibility_tol))
+        return cls(False, STATIONARITY_TOL, float(feasibility_tol))
+
+    def confirmed(self, violation, stationarity, size, complementarity):
+        """True (elementwise, for arrays) where the answer is confirmed."""
+        if not self.absolute:
+            stationarity = stationarity / size
+        return ((violation <= self.feasibility_tol) & (stationarity <= self.stationarity_tol)
+                & (complementarity <= self.feasibility_tol))
+
+
+def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callable[[dict], cs.Function],
+                       options: dict) -> Optional[GeneratedLoop]:
+    """The whole solve as a compiled library (:class:`GeneratedLoop`), or ``None`` where it is not
+    generated (see the module docstring).
+
+    Args:
+        opt: the built problem.
+        plugin_name: the nlpsol plugin.
+        make_plugin: the plugin from the problem's SX functions (generated code cannot call a compiled
+            library's functions).
+        options: its options.
+    """
+    if plugin_name not in GENERATED_LOOP_NLP:
+        return None
+    if options.get("qpsol", "qpoases") != "qrqp":
+        return None
+    # compiled derivative functions given as options are another library's: generated code cannot call them
+    options = {k: v for k, v in options.items() if not isinstance(v, cs.Function)}
+    plugin = make_plugin(dict(options, error_on_fail=False))
+    instructions = 0
+    for name in _PLUGIN_FUNCTIONS:
+        try:
+            instructions += plugin.get_function(name).n_instructions()
+        except RuntimeError:
+            continue  # not used with these options
+    if instructions > MAX_INSTRUCTIONS:
+        return None
+    sizes = [opt.nx, opt.np, opt.nx, opt.ng]
+    z = cs.MX.sym("z", sum(sizes))
+    x0, p, lam_x0, lam_g0 = cs.vertsplit(z, np.cumsum([0] + sizes).tolist())
+    lbx, ubx, lbg, ubg = opt.bounds_function()(p)
+    r = plugin(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0, lam_g0=lam_g0)
+    checks = kkt_checks(opt)(r["x"], p, r["lam_g"], r["lam_x"])
+    out = [cs.vertcat(r["x"], r["lam_x"], r["lam_g"], *checks)]
+    flags = nlp_flags(instructions)
+    # named by its hash: the lock of a library is found by the function's name
+    name = f"optas_nlp_loop_{function_hash(cs.Function('optas_nlp_loop', [z], out), flags)[:12]}"
+    f = cs.Function(name, [z], out)
+    flags = (*flags, f"-DCASADI_MAX_NUM_THREADS={MAX_MEMORIES}")
+    for patch in (reentrant, None):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # a failed compile falls back, it does not half-work
+            try:
+                compiled = compile_function(f, flags, patch=patch, patch_id=PATCH_ID)
+            except ValueError:
+                continue  # not the source the patch expects: compile it as it is, used under a lock
+            except (RuntimeError, RuntimeWarning):
+                return None
+        return GeneratedLoop(compiled, patch is not None) if compiled is not f else None
+    return None

@@ -1,0 +1,159 @@
+"""The generated whole solve of a small NLP (optas.solvers.whole_loop).
+
+References: the interpreted plugin's own verdicts, Pinocchio's forward kinematics for the poses the
+answers reach, and the serial map for the thread map (bit-identical).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import optas
+import optas.batch
+from optas.batch.chunk import UNCONFIRMED
+from optas.examples import ik_dataset
+from optas.solvers import whole_loop
+from optas.solvers._numeric import BufferedFunction
+from robot_paths import PinocchioReference, kuka_lwr
+
+EE = "end_effector_ball"
+SQP = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": 50}
+
+
+@pytest.fixture(scope="module")
+def pose_ik():
+    return ik_dataset.pose_ik_problem(str(kuka_lwr()), EE)
+
+
+@pytest.fixture(scope="module")
+def compiled(pose_ik):
+    """The pose IK on the fast path, compiled: its whole loop is generated."""
+    return optas.CasADiSolver(pose_ik[1]).setup("sqpmethod", SQP, fast=True, compile=True)
+
+
+def targets(robot, n: int, seed: int):
+    """Reachable targets (Pinocchio FK of random joint positions) and nearest-pose seeds."""
+    pin = PinocchioReference(str(kuka_lwr()), robot.actuated_joint_names)
+    lo, up = ik_dataset.joint_limits(robot)
+    qs = np.random.default_rng(seed).uniform(lo, up, (n, robot.ndof))
+    Ts = []
+    for q in qs:
+        pin.placements(q)
+        Ts.append(pin.transform(EE))
+    params = {"p_target": np.array([T[:3, 3] for T in Ts]), "R_target": np.array([T[:3, :3] for T in Ts])}
+    return params, ik_dataset.nearest_seeds(robot, EE, params, samples=4000, seed=seed), pin
+
+
+def solve(solver, robot, params, seeds, i):
+    solver.reset_parameters({k: v[i] for k, v in params.items()})
+    solver.reset_initial_seed({f"{robot.get_name()}/q": seeds[i]})
+    return np.asarray(solver.solve()[f"{robot.get_name()}/q"]).ravel()
+
+
+def test_the_loop_is_generated_for_sqpmethod_over_qrqp(compiled):
+    assert compiled._fast.compiled == "solver loop and problem functions" and "solver loop" in repr(compiled)
+    assert compiled._fast.loop.thread_safe  # the patch applied to this CasADi's source
+
+
+def test_a_loop_that_stopped_early_is_not_solved_and_says_why(pose_ik, compiled):
+    robot, opt = pose_ik
+    params, seeds, _ = targets(robot, 6, seed=4)
+    short = {**SQP, "max_iter": 2}
+    fast = optas.CasADiSolver(opt).setup("sqpmethod", short, fast=True, compile=True)
+    plain = optas.CasADiSolver(opt).setup("sqpmethod", short)
+    start = np.full(robot.ndof, 0.3)  # far from every target: two iterations cannot converge
+    for i in range(6):
+        for s in (fast, plain):
+            s.reset_parameters({k: v[i] for k, v in params.items()})
+            s.reset_initial_seed({f"{robot.get_name()}/q": start})
+            s.solve()
+        assert not plain.did_solve() and "maximum iterations" in plain.status.status
+        # the generated loop returns 0 all the same: only its KKT check tells the two apart
+        loop = BufferedFunction(fast._fast.loop.function)
+        z = loop.inputs[0]
+        z[:] = 0.0
+        z[: opt.nx], z[opt.nx: opt.nx + opt.np] = start, fast._p
+        assert loop.run() == 0
+        violation, stationarity, size, complementarity = loop.outputs[0][-4:]
+        assert not fast._fast.kkt.confirmed(violation, stationarity, size, complementarity)
+        assert not fast.did_solve() and "maximum iterations" in fast.status.status  # the plugin's words
+
+
+def test_its_answers_reach_the_pose_as_the_plugins_do(pose_ik, compiled):
+    robot, opt = pose_ik
+    params, seeds, pin = targets(robot, 40, seed=7)
+    plain = optas.CasADiSolver(opt).setup("sqpmethod", SQP)
+    solved = 0
+    for i in range(40):
+        q = solve(compiled, robot, params, seeds, i)
+        q_plain = solve(plain, robot, params, seeds, i)
+        if compiled.did_solve():
+            solved += 1
+            pin.placements(q)
+            T = pin.transform(EE)
+            assert np.linalg.norm(T[:3, 3] - params["p_target"][i]) < 1e-5 or not plain.did_solve()
+            assert compiled.status.status == "solved (compiled solver loop, KKT checked)"
+            if plain.did_solve():  # the same iterates, up to the compiler's rounding
+                np.testing.assert_allclose(q, q_plain, atol=1e-6)
+    assert solved >= 36
+
+
+def test_threads_map_the_loop_bit_identically_to_serial(pose_ik, compiled):
+    robot, _ = pose_ik
+    params, seeds, _ = targets(robot, 300, seed=9)
+    given = {f"{robot.get_name()}/q": seeds}
+    serial = compiled.solve_batch(params, given, engine="serial")
+    assert serial.solved_fraction >= 0.95
+    for _ in range(4):  # unpatched, 7 of 8 such runs crashed the process
+        threads = compiled.solve_batch(params, given, engine=optas.batch.Threads(2), chunk_size=75)
+        np.testing.assert_array_equal(threads.x, serial.x)
+        np.testing.assert_array_equal(threads.success, serial.success)
+    assert compiled.solve_batch(params, given, engine="auto").stats["engine"] == "threads"
+
+
+def test_multistart_solves_the_last_failures_alone_for_the_plugins_words(pose_ik, compiled):
+    robot, opt = pose_ik
+    params, seeds, _ = targets(robot, 40, seed=11)
+    short = optas.CasADiSolver(opt).setup("sqpmethod", {**SQP, "max_iter": 4}, fast=True, compile=True)
+    start = {f"{robot.get_name()}/q": np.tile(np.full(robot.ndof, 0.3), (40, 1))}
+    result = short.solve_batch(params, start, engine="serial", multistart=1, seed=3)
+    failed = np.flatnonzero(~result.success)
+    assert failed.size >= 5 and UNCONFIRMED not in result.status
+    for i in failed:  # a final failure is the entry's own solve(), answer and words
+        x = solve(short, robot, params, start[f"{robot.get_name()}/q"], i)
+        np.testing.assert_array_equal(result.stack(f"{robot.get_name()}/q")[i], x)
+        assert result.status[i] == short.status.status and "maximum iterations" in result.status[i]
+
+
+def test_an_unknown_generated_source_runs_under_a_lock_and_threads_refuse_it(pose_ik, monkeypatch):
+    robot, opt = pose_ik
+
+    def unknown(source: str) -> str:
+        raise ValueError("not the source this patch knows")
+
+    monkeypatch.setattr(whole_loop, "reentrant", unknown)
+    monkeypatch.setattr(whole_loop, "PATCH_ID", "a patch that fails")  # not the cached patched library
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", SQP, fast=True, compile=True)
+    assert solver._fast.loop is not None and not solver._fast.loop.thread_safe
+    params, seeds, _ = targets(robot, 8, seed=13)
+    with pytest.raises(ValueError, match="could not be made reentrant"):
+        solver.solve_batch(params, {f"{robot.get_name()}/q": seeds}, engine="threads")
+    result = solver.solve_batch(params, {f"{robot.get_name()}/q": seeds}, engine="serial")
+    assert result.solved_fraction >= 0.75
+
+
+def test_reentrant_refuses_a_source_it_does_not_know():
+    with pytest.raises(ValueError, match="0 data lines"):
+        whole_loop.reentrant("int f(void) { return 0; }")
+    source = ("static struct casadi_sqpmethod_data casadi_f0_mem[1];\n"
+              "  struct casadi_sqpmethod_data* d=&casadi_f0_mem[mem];\n")
+    assert "d=&d_call;" in whole_loop.reentrant(source)
+    with pytest.raises(ValueError, match="other static data"):
+        whole_loop.reentrant(source + "static struct casadi_qrqp_data casadi_f1_mem[1];\n")
+
+
+def test_a_large_problem_keeps_the_interpreted_loop(pose_ik, monkeypatch):
+    monkeypatch.setattr(whole_loop, "MAX_INSTRUCTIONS", 10)
+    solver = optas.CasADiSolver(pose_ik[1]).setup("sqpmethod", SQP, fast=True, compile=True)
+    assert solver._fast.loop is None and solver._fast.compiled == "problem functions"
