@@ -157,3 +157,21 @@ def test_a_large_problem_keeps_the_interpreted_loop(pose_ik, monkeypatch):
     monkeypatch.setattr(whole_loop, "MAX_INSTRUCTIONS", 10)
     solver = optas.CasADiSolver(pose_ik[1]).setup("sqpmethod", SQP, fast=True, compile=True)
     assert solver._fast.loop is None and solver._fast.compiled == "problem functions"
+
+
+def test_processes_give_the_serial_engines_answers_with_multistart(pose_ik, compiled):
+    # workers map the loop as the serial engine does (they solved entry by entry before, and their
+    # restarts then differed from the serial engine's)
+    import functools
+
+    robot, _ = pose_ik
+    params, _, _ = targets(robot, 60, seed=17)
+    lo, up = ik_dataset.joint_limits(robot)
+    middle = {f"{robot.get_name()}/q": np.tile(0.5 * (lo + up), (60, 1))}
+    accept = functools.partial(ik_dataset.pose_reached, urdf=str(kuka_lwr()), ee=EE)
+    serial = compiled.solve_batch(params, middle, engine="serial", multistart=2, accept=accept)
+    with optas.batch.Processes(2) as workers:
+        spread = compiled.solve_batch(params, middle, engine=workers, multistart=2, accept=accept, chunk_size=15)
+    assert serial.stats["restarts"] > 0
+    np.testing.assert_array_equal(spread.x, serial.x)
+    assert spread.status == serial.status

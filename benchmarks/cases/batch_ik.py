@@ -166,9 +166,21 @@ def main(argv=None) -> int:
         report["tracik_reached"] = float(np.mean(ref["found"] & (pos <= D.POS_TOL) & (rot <= D.ROT_TOL)))
     accept = functools.partial(D.pose_reached, urdf=urdf, ee=ee)
     best = "threads"
-    ds, t_ds = timed(lambda: solver.solve_batch(data, seeds, engine=best, multistart=args.multistart, accept=accept))
-    report["dataset"] = {"engine": best, "per_s": n / t_ds, "reached": ds.solved_fraction,
-                         "restarts": ds.stats["restarts"], "multistart": args.multistart}
+    # The data set as optas.examples.ik_dataset builds it: nearest-pose seeds, found inside the clock;
+    # TracIK from the same seeds (its seeds come free).
+    near, t_seeding = timed(lambda: D.nearest_seeds(robot, ee, data))
+    near_seeds = {f"{name}/q": near}
+    ds, t_ds = timed(lambda: solver.solve_batch(data, near_seeds, engine=best, multistart=args.multistart,
+                                                accept=accept))
+    report["dataset"] = {"engine": best, "per_s": n / (t_ds + t_seeding), "reached": ds.solved_fraction,
+                         "restarts": ds.stats["restarts"], "multistart": args.multistart,
+                         "seeding_s": t_seeding}
+    ref_near = D.tracik_on(urdf, robot.get_root_link(), ee, data, near, (lo, up))
+    if ref_near is not None:
+        pos, rot = D.errors(robot, ee, ref_near["q"], data)
+        report["tracik_nearest"] = {"per_s": n / ref_near["wall_s"],
+                                    "reached": float(np.mean(ref_near["found"] & (pos <= D.POS_TOL)
+                                                             & (rot <= D.ROT_TOL)))}
 
     print(f"\nbatch pose IK, {n} targets, KUKA LWR, {os.cpu_count()} cores")
     print(f"{'configuration':40s} {'solves/s':>9s} {'solved':>7s}  builds per worker")
@@ -177,10 +189,15 @@ def main(argv=None) -> int:
     for key in sorted(k for k in report if k.endswith("overhead ms")):
         print(f"{key:40s} {report[key]:9.2f} ms")
     d = report["dataset"]
-    print(f"multi-start data set ({best}, multistart={d['multistart']}): {d['per_s']:.0f} targets/s, "
+    print(f"multi-start data set ({best}, multistart={d['multistart']}, nearest-pose seeds found in "
+          f"{d['seeding_s']:.2f} s inside the clock): {d['per_s']:.0f} targets/s, "
           f"{100 * d['reached']:.2f} % reached ({d['restarts']} restarts)"
-          + (f"; TracIK reached {100 * report['tracik_reached']:.2f} % at {report['tracik_per_s']:.0f}/s"
-             if ref is not None else ""))
+          + (f"; TracIK from the same seeds: {100 * report['tracik_nearest']['reached']:.2f} % reached at "
+             f"{report['tracik_nearest']['per_s']:.0f}/s on one core" if ref_near is not None else ""))
+    if ref_near is not None:
+        per_core = d["per_s"] / (os.cpu_count() or 1)
+        print(f"  per core: optas {per_core:.0f} targets/s against TracIK's "
+              f"{report['tracik_nearest']['per_s']:.0f}/s ({per_core / report['tracik_nearest']['per_s']:.2f}×)")
     serial1 = report["serial engine"]["per_s"]
     for key in [k for k in report if isinstance(report[k], dict) and "×2" in k]:
         print(f"  {key}: {report[key]['per_s'] / serial1:.2f}× serial")

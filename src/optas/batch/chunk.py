@@ -162,7 +162,10 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
 def worker_solve(data: bytes, digest: str, start: int, P: np.ndarray, X0: np.ndarray, multistart: int,
                  seed: int, accept: Accept = None) -> ChunkResult:
     """A chunk solved in a worker process, with the solver of pickled spec ``data`` (built once there)."""
+    from .native import serial_native
     from .spec import worker_id, worker_solver
 
     solver, built = worker_solver(data, digest)
-    return solve_chunk(solver, start, P, X0, multistart, seed, worker=worker_id(), built=built, accept=accept)
+    # the serial engine's map, so that a worker's answers are the serial engine's
+    return solve_chunk(solver, start, P, X0, multistart, seed, native=serial_native(solver), worker=worker_id(),
+                       built=built, accept=accept)

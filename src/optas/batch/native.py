@@ -52,6 +52,8 @@ def thread_safety(solver: Any) -> Optional[str]:
 
     if not isinstance(solver, CasADiSolver):
         return f"{type(solver).__name__} is not a CasADi plugin; only CasADi plugins run in CasADi's thread map"
+    if type(solver)._solve is not CasADiSolver._solve:  # a subclass's own solve must see every entry
+        return f"{type(solver).__name__} overrides _solve, which a map of the plugin would bypass"
     name = solver.solver_name
     if name == "ipopt":
         return "IPOPT with MUMPS gains nothing from threads (MUMPS calls are serialised)"
