@@ -108,6 +108,10 @@ def plan(args) -> list[dict]:
                     jobs.append(dict(group="fig8", key=f"fig8_{s}_manip{manip}", impl=impl,
                                      script="fig8_ik.py",
                                      argv=["--solver", s, "--manip", str(manip), "--cycles", str(cycles)]))
+        for manip in (0, 1):  # the fastest configuration with optas.DM seed and parameters (issue 16, item 4)
+            jobs.append(dict(group="fig8", key=f"fig8_fastdm_manip{manip}", impl="ours", script="fig8_ik.py",
+                             argv=["--solver", "fast", "--manip", str(manip), "--cycles", str(cycles),
+                                   "--inputs", "dm"]))
     if "tracik" in only:
         jobs.append(dict(group="tracik", key="fig8_tracik", impl="tracik", script="fig8_tracik.py",
                          argv=["--cycles", str(cycles)]))
@@ -284,6 +288,16 @@ def targets_rows() -> list[list[str]]:
     def add(target, value, ok):
         rows.append([target, value, "yes" if ok else "NO"])
 
+    tracik = load("tracik", "fig8_tracik")
+    for manip in (0, 1):
+        numpy_in, dm_in = load("ours", f"fig8_fast_manip{manip}"), load("ours", f"fig8_fastdm_manip{manip}")
+        if numpy_in and numpy_in.get("status") == "ok" and tracik and tracik.get("status") == "ok":
+            r = stats_ms(numpy_in)["median"] / stats_ms(tracik)["median"]
+            add(f"fig-8 manip{manip}: whole cycle <= 1x TracIK's direct call (median)", f"{r:.2f}x", r <= 1.0)
+        if numpy_in and dm_in and numpy_in.get("status") == dm_in.get("status") == "ok":
+            extra = 1e3 * (stats_ms(dm_in)["median"] - stats_ms(numpy_in)["median"])
+            add(f"fig-8 manip{manip}: optas.DM inputs cost <= 10 us more than NumPy (median)", f"{extra:+.1f} us",
+                extra <= 10.0)
     fast, ipopt_ours = load("ours", "arm_mpc_fast"), load("ours", "arm_mpc_ipopt")
     pub = load("published", "arm_mpc_ipopt")
     if fast and fast.get("status") == "ok":
@@ -331,7 +345,8 @@ def report(jobs) -> str:
                          f"{err_cell(dp)} / {err_cell(do)}"])
         header = ["fig-8 IK [ms/cycle]", "pub med", "pub mean", "pub p95", "ours med", "ours mean", "ours p95",
                   "ratio med", "ratio mean", "ratio p95", "solved pub/ours", "max err mm pub/ours"]
-        sections.append(("fig-8 IK: per-cycle time (reset_initial_seed + reset_parameters + solve), ms;"
+        sections.append(("fig-8 IK: per-cycle time (reset_initial_seed + reset_parameters + solve + the solution "
+                         "read out as NumPy), ms;"
                          " ratio = published / ours (>1: ours faster); TracIK row in the 'ours' columns",
                          rows, header))
         # The issue's targets for the fastest configuration, side by side: ours / TracIK and
@@ -350,6 +365,8 @@ def report(jobs) -> str:
                       "pub SLSQP / ours med", "pub SLSQP / ours mean"]
             sections.append(("fig-8 IK, the fastest configuration against TracIK (< 1: faster than TracIK) and "
                              "against the published SLSQP with the same cost (> 1: ours faster)", rows, header))
+        if "arm_mpc" not in keys_by_group:
+            sections.append(("issue 16 targets, measured in this run", targets_rows(), ["target", "measured", "holds"]))
 
     lh = keys_by_group.get("long_horizon", [])
     if lh:

@@ -48,12 +48,13 @@ def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
 
     assert fast_path_works()  # the layout this CasADi build has
     rng = np.random.default_rng(0)
-    for shape in [(1, 1), (7, 1), (1, 7), (3, 3), (4, 2)]:
+    for shape in [(1, 1), (7, 1), (1, 7), (3, 3), (4, 2), (0, 3)]:
         value = cs.DM(rng.standard_normal(shape))
         out = dense_values(value)
         assert out.shape == shape
         np.testing.assert_array_equal(out, value.full())  # the reference: CasADi's own conversion
-        out[0, 0] = 99.0
-        assert float(value[0, 0]) != 99.0  # a copy, never a view of the DM's memory
+        if out.size:
+            out[0, 0] = 99.0
+            assert float(value[0, 0]) != 99.0  # a copy, never a view of the DM's memory
     assert dense_values(cs.DM.eye(3)) is None  # sparse: the caller converts the ordinary way
     assert dense_values(cs.DM(2, 2)) is None

@@ -9,8 +9,11 @@ Each control cycle solves, for the next joint configuration qF,
     with qd = (qF - qc)/dt,
 
 and warm starts from the previous solution.  The target moves along
-pg(t) = p0 + 0.2*[0, sin t, sin(t/2)].  Timed per cycle: the two reset calls
-plus solve().  Uses only the public optas API.
+pg(t) = p0 + 0.2*[0, sin t, sin(t/2)].  Timed per cycle, the whole cycle a
+user waits for: the two reset calls, solve() and the solution read out as a
+NumPy array.  ``--inputs dm``: the seed and parameters go in as ``optas.DM``,
+as the published experiment writes them (the DMs are made before the clock
+starts).  Uses only the public optas API.
 
     python benchmarks/cases/fig8_ik.py --solver slsqp --manip 0 --cycles 2000 --json out.json
 """
@@ -32,9 +35,8 @@ def target(p0, t):
     return np.asarray(p0).flatten() + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
 
 
-def body(args):
-    import numpy as np
-
+def build(args):
+    """``(optas, robot, opt, solver, description, build_s, setup_s)`` of the fig-8 step."""
     import optas
 
     dt, tol = args.dt, args.tol
@@ -66,6 +68,14 @@ def body(args):
     t1 = time.perf_counter()
     solver, desc = C.make_solver(optas, opt, args.solver)
     t2 = time.perf_counter()
+    return optas, robot, opt, solver, desc, t1 - t0, t2 - t1
+
+
+def body(args):
+    import numpy as np
+
+    optas, robot, opt, solver, desc, build_s, setup_s = build(args)
+    name, ee, dt = robot.get_name(), C.KUKA_EE, args.dt
 
     pos = robot.get_global_link_position_function(ee)
     rot = robot.get_global_link_rotation_function(ee)
@@ -77,14 +87,15 @@ def body(args):
     qs = []
     for k in range(1, args.cycles + 1):
         pt = target(p0, k * dt)
+        q_in, pt_in = (optas.DM(q), optas.DM(pt)) if args.inputs == "dm" else (q, pt)
         c = time.process_time()
         s = time.perf_counter()
-        solver.reset_initial_seed({f"{name}/q/x": q})
-        solver.reset_parameters({"pg": pt, "qc": q})
+        solver.reset_initial_seed({f"{name}/q/x": q_in})
+        solver.reset_parameters({"pg": pt_in, "qc": q_in})
         solution = solver.solve()
+        q = np.asarray(solution[f"{name}/q"]).reshape(-1, 1)
         e = time.perf_counter()
         cpu_s.append(time.process_time() - c)
-        q = np.asarray(solution[f"{name}/q"]).reshape(-1, 1)
         cycle_s.append(e - s)
         solved.append(bool(solver.did_solve()))
         iters.append(C.iterations(solver))
@@ -96,8 +107,8 @@ def body(args):
     out = {
         "solver_desc": desc,
         "problem_type": type(opt).__name__,
-        "build_s": t1 - t0,
-        "setup_s": t2 - t1,
+        "build_s": build_s,
+        "setup_s": setup_s,
         "cycle_s": cycle_s,
         "cycle_cpu_s": cpu_s,
         "pos_err_m": err,
@@ -119,8 +130,10 @@ def main(argv=None):
     p.add_argument("--dt", type=float, default=0.01)
     p.add_argument("--tol", type=float, default=1e-3)
     p.add_argument("--save-q", action="store_true", help="store every joint solution in the JSON")
+    p.add_argument("--inputs", default="numpy", choices=["numpy", "dm"],
+                   help="seed and parameters as NumPy arrays or as optas.DM (made before the clock)")
     args = p.parse_args(argv)
-    case = f"fig8_ik/{args.solver}/manip{args.manip}"
+    case = f"fig8_ik/{args.solver}/manip{args.manip}" + ("/dm" if args.inputs == "dm" else "")
     return C.run_case(case, args, body)
 
 

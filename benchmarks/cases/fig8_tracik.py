@@ -47,15 +47,14 @@ def chain_limits(urdf_path, base, tip):
     return lo, up
 
 
-def body(args):
+def make_tracik(args):
+    """TracIK on the KUKA chain with the URDF's limits (see the module docstring)."""
     import numpy as np
 
     try:
         from trac_ik import TracIK
     except ImportError as e:
         raise C.NotAvailable(f"pytracik is not installed ({e}); pip install pytracik") from e
-
-    t0 = time.perf_counter()
     ik = TracIK(
         base_link_name=C.KUKA_BASE,
         tip_link_name=C.KUKA_EE,
@@ -65,6 +64,14 @@ def body(args):
     )
     lo, up = chain_limits(str(C.KUKA_URDF), C.KUKA_BASE, C.KUKA_EE)
     ik.joint_limits = (np.array(lo), np.array(up))
+    return ik
+
+
+def body(args):
+    import numpy as np
+
+    t0 = time.perf_counter()
+    ik = make_tracik(args)
     t1 = time.perf_counter()
 
     dt = args.dt

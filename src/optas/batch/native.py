@@ -146,10 +146,7 @@ class NativeBatch:
         n = P.shape[0]
         if self._loop is not None:
             return self._solve_loop(X0, P)
-        mapped = self._maps.get(n)
-        if mapped is None:
-            mapped = self._maps[n] = (self._f.map(n, "thread", self.workers) if self.parallelization == "thread"
-                                      else self._f.map(n))
+        mapped = self._mapped(self._f, n)
         try:
             x, violation, stationarity, size, complementarity = (np.asarray(v.full()).ravel() if i else
                                                                  np.asarray(v.full())
@@ -158,15 +155,19 @@ class NativeBatch:
             return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
         return self._kkt.confirmed(violation, stationarity, size, complementarity), x.T, violation
 
+    def _mapped(self, f: cs.Function, n: int) -> cs.Function:
+        """``f`` mapped over ``n`` entries (built once per ``n``; one solve function per NativeBatch)."""
+        mapped = self._maps.get(n)
+        if mapped is None:
+            mapped = self._maps[n] = f.map(n, "thread", self.workers) if self.parallelization == "thread" else f.map(n)
+        return mapped
+
     def _solve_loop(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`solve` through the serial map of the generated loop, from zero multipliers."""
+        """:meth:`solve` through the map of the generated loop, from zero multipliers."""
         assert self._loop is not None
         n = P.shape[0]
         nx, ng = self._sizes
-        mapped = self._maps.get(n)
-        if mapped is None:
-            mapped = self._maps[n] = (self._loop.map(n, "thread", self.workers) if self.parallelization == "thread"
-                                      else self._loop.map(n))
+        mapped = self._mapped(self._loop, n)
         Z = np.vstack([X0.T, P.T, np.zeros((nx + ng, n))])
         try:
             with self._loop_lock:

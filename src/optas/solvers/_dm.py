@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-from typing import Optional, Tuple
+from typing import Any, Optional, Tuple
 
 import casadi as cs
 import numpy as np
@@ -130,15 +130,28 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
 
     ``None`` when that is not possible (a sparse ``DM``, or :func:`fast_path_works` found another
     layout); the caller then converts the ordinary way. Through SWIG, ``DM.full()`` and
-    ``dm.shape`` each cost several µs (10 and 8 on a loaded 2-core machine); this reads the shape
-    from the sparsity and the values as ``dm.nonzeros()``, in about a third of the time, which a
-    control loop that passes DM seeds and parameters pays for every one.
+    ``dm.shape`` each cost several µs (10 and 8 on a loaded 2-core machine), and ``dm.nonzeros()``
+    builds a Python list; this reads the shape from the sparsity and copies the nonzeros straight
+    from the ``DM``'s memory, which a control loop that passes DM seeds and parameters pays for
+    every one.
     """
     if not fast_path_works():
         return None
-    m, n = _shape(dm)
-    values = dm.nonzeros()  # a list through SWIG: 2 µs, against 10 µs for DM.full()
-    if len(values) != m * n:
+    # one read of the node pointer and the nonzeros' begin and end (each ctypes read costs ~0.5 µs)
+    node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)
+    m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)
+    if end - begin != 8 * m * n:  # sparse: its nonzeros are not every entry
         return None
-    out: np.ndarray = np.array(values).reshape((n, m)).T
+    if not m * n:
+        return np.zeros((m, n))
+    out: np.ndarray = np.array(_doubles(m * n).from_address(begin)).reshape((n, m)).T  # column-major
     return out
+
+
+_HEAD = ctypes.c_uint64 * 3
+
+
+@functools.lru_cache(maxsize=64)
+def _doubles(k: int) -> Any:
+    """The ctypes array type of ``k`` doubles (making one costs more than the copy)."""
+    return ctypes.c_double * k

@@ -1,9 +1,11 @@
 """A small NLP's whole solve as one generated C function, which checks its own answer.
 
 CasADi generates C for sqpmethod's whole loop (over qrqp), problem functions
-and plugin together. On the KUKA LWR pose IK that loop solves in 0.49 ms
-against 0.85 ms for the interpreted loop over compiled problem functions, with
-bit-identical iterates. Two things about that code decide how it is used:
+and plugin together. On the KUKA LWR pose IK, from the middle of the joint
+ranges, that loop solves in 0.61 ms against 1.19 ms for the interpreted loop
+over compiled problem functions (one process, interleaved), with the
+interpreted plugin's iterates (bit-identical without ``-march=native``, up to
+rounding with it). Two things about that code decide how it is used:
 
 * It returns 0 whatever happened: a loop that stopped at ``max_iter`` looks
   like a solution. So the function also returns the KKT measures of its
@@ -45,6 +47,11 @@ from ..optimization import Optimization, violation_measure
 MAX_INSTRUCTIONS = LARGE_CODE
 #: NLP plugins whose whole loop CasADi generates here, and whose generated iterates equal the interpreted ones
 GENERATED_LOOP_NLP = ("sqpmethod",)
+
+
+#: QP plugins of sqpmethod whose generated code compiles here with nothing else (DAQP's needs its headers and
+#: library; its loop was no faster on the pose IK, and its generated data is static, so threads would be lost)
+GENERATED_QP = ("qrqp",)
 #: the plugin functions counted against MAX_INSTRUCTIONS
 _PLUGIN_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_jac_fg", "nlp_hess_l")
 #: the stationarity bound for plugins that do not test ‖∇L‖ themselves: scaled by max(1, ‖∇f‖∞)
@@ -163,7 +170,7 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
     """
     if plugin_name not in GENERATED_LOOP_NLP:
         return None
-    if options.get("qpsol", "qpoases") != "qrqp":
+    if options.get("qpsol", "qpoases") not in GENERATED_QP:
         return None
     # compiled derivative functions given as options are another library's: generated code cannot call them
     options = {k: v for k, v in options.items() if not isinstance(v, cs.Function)}
