@@ -115,6 +115,9 @@ def plan(args) -> list[dict]:
     if "tracik" in only:
         jobs.append(dict(group="tracik", key="fig8_tracik", impl="tracik", script="fig8_tracik.py",
                          argv=["--cycles", str(cycles)]))
+        for manip in (0, 1):  # ours and TracIK interleaved in one process: the paired ratios of issue 16
+            jobs.append(dict(group="tracik", key=f"fig8_paired_manip{manip}", impl="ours", script="fig8_paired.py",
+                             argv=["--manip", str(manip), "--cycles", str(cycles)]))
     if "long_horizon" in only:
         for s in LH_SOLVERS:
             for T in Ts:
@@ -290,6 +293,14 @@ def targets_rows() -> list[list[str]]:
 
     tracik = load("tracik", "fig8_tracik")
     for manip in (0, 1):
+        paired = load("ours", f"fig8_paired_manip{manip}")
+        if paired and paired.get("status") == "ok":  # one process, interleaved: these ratios are the robust ones
+            r, r_dm = paired["ratio_to_tracik"]["ours"], paired["ratio_to_tracik"]["ours_dm"]
+            add(f"fig-8 manip{manip}, paired: whole cycle <= 1x TracIK's direct call (median)", f"{r:.2f}x", r <= 1.0)
+            add(f"fig-8 manip{manip}, paired: optas.DM inputs <= 1x TracIK (median)", f"{r_dm:.2f}x", r_dm <= 1.0)
+            extra = 1e6 * paired["dm_extra_s"]
+            add(f"fig-8 manip{manip}, paired: optas.DM inputs cost <= 10 us more than NumPy (median)",
+                f"{extra:+.1f} us", extra <= 10.0)
         numpy_in, dm_in = load("ours", f"fig8_fast_manip{manip}"), load("ours", f"fig8_fastdm_manip{manip}")
         if numpy_in and numpy_in.get("status") == "ok" and tracik and tracik.get("status") == "ok":
             r = stats_ms(numpy_in)["median"] / stats_ms(tracik)["median"]
