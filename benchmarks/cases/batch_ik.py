@@ -135,6 +135,25 @@ def main(argv=None) -> int:
             r, rate = engine_row(f"threads ×2, chunk {chunk}", th, chunk)
             report.setdefault("threads_identical", True)
             report["threads_identical"] &= bool(np.array_equal(r.x, serial.x))
+    # The data set before the process engines: Ray's and Dask's clusters take a while to go quiet.
+    accept = functools.partial(D.pose_reached, urdf=urdf, ee=ee)
+    best = "threads"
+    # The data set as optas.examples.ik_dataset builds it: nearest-pose seeds, found inside the clock;
+    # TracIK from the same seeds (its seeds come free).
+    D.nearest_seeds(robot, ee, {k: v[:8] for k, v in data.items()})  # compiles the FK, as setup compiles the solver
+    near, t_seeding = timed(lambda: D.nearest_seeds(robot, ee, data))
+    near_seeds = {f"{name}/q": near}
+    ds, t_ds = timed(lambda: solver.solve_batch(data, near_seeds, engine=best, multistart=args.multistart,
+                                                accept=accept))
+    report["dataset"] = {"engine": best, "per_s": n / (t_ds + t_seeding), "reached": ds.solved_fraction,
+                         "restarts": ds.stats["restarts"], "multistart": args.multistart,
+                         "seeding_s": t_seeding}
+    ref_near = D.tracik_on(urdf, robot.get_root_link(), ee, data, near, (lo, up))
+    if ref_near is not None:
+        pos, rot = D.errors(robot, ee, ref_near["q"], data)
+        report["tracik_nearest"] = {"per_s": n / ref_near["wall_s"],
+                                    "reached": float(np.mean(ref_near["found"] & (pos <= D.POS_TOL)
+                                                             & (rot <= D.ROT_TOL)))}
     engines = [("processes", lambda k: optas.batch.Processes(k))]
     if not args.quick:
         engines.append(("ray", lambda k: optas.batch.Ray(workers=k)))
@@ -164,23 +183,6 @@ def main(argv=None) -> int:
         report["tracik_per_s"] = n / ref["wall_s"]
         pos, rot = D.errors(robot, ee, ref["q"], data)
         report["tracik_reached"] = float(np.mean(ref["found"] & (pos <= D.POS_TOL) & (rot <= D.ROT_TOL)))
-    accept = functools.partial(D.pose_reached, urdf=urdf, ee=ee)
-    best = "threads"
-    # The data set as optas.examples.ik_dataset builds it: nearest-pose seeds, found inside the clock;
-    # TracIK from the same seeds (its seeds come free).
-    near, t_seeding = timed(lambda: D.nearest_seeds(robot, ee, data))
-    near_seeds = {f"{name}/q": near}
-    ds, t_ds = timed(lambda: solver.solve_batch(data, near_seeds, engine=best, multistart=args.multistart,
-                                                accept=accept))
-    report["dataset"] = {"engine": best, "per_s": n / (t_ds + t_seeding), "reached": ds.solved_fraction,
-                         "restarts": ds.stats["restarts"], "multistart": args.multistart,
-                         "seeding_s": t_seeding}
-    ref_near = D.tracik_on(urdf, robot.get_root_link(), ee, data, near, (lo, up))
-    if ref_near is not None:
-        pos, rot = D.errors(robot, ee, ref_near["q"], data)
-        report["tracik_nearest"] = {"per_s": n / ref_near["wall_s"],
-                                    "reached": float(np.mean(ref_near["found"] & (pos <= D.POS_TOL)
-                                                             & (rot <= D.ROT_TOL)))}
 
     print(f"\nbatch pose IK, {n} targets, KUKA LWR, {os.cpu_count()} cores")
     print(f"{'configuration':40s} {'solves/s':>9s} {'solved':>7s}  builds per worker")
