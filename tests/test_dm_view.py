@@ -58,3 +58,32 @@ def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
             assert float(value[0, 0]) != 99.0  # a copy, never a view of the DM's memory
     assert dense_values(cs.DM.eye(3)) is None  # sparse: the caller converts the ordinary way
     assert dense_values(cs.DM(2, 2)) is None
+
+
+def test_solve_results_convert_to_numpy_from_their_own_memory():
+    import pickle
+
+    import casadi as cs
+    import numpy as np
+
+    import optas
+    from optas.solvers._dm import ResultDM
+
+    b = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 3))
+    y = b.get_model_state("m", 0)
+    c = b.add_parameter("c", 3)
+    b.add_cost_term("c", optas.sumsqr(y - c))
+    solver = optas.CasADiSolver(b.build()).setup("qrqp", fast=True)
+    solver.reset_parameters({"c": [1.0, -2.0, 3.0]})
+    y_opt = solver.solve()["m/y"]
+    assert isinstance(y_opt, cs.DM) and type(y_opt) is ResultDM
+    reference = cs.DM.full(y_opt)  # CasADi's own conversion
+    np.testing.assert_allclose(reference.ravel(), [1.0, -2.0, 3.0], atol=1e-9)
+    for converted in (np.asarray(y_opt), y_opt.full(), np.array(y_opt, dtype=np.float32)):
+        assert converted.shape == (3, 1)
+        np.testing.assert_allclose(converted, reference, rtol=1e-6)
+    y_opt[1] = 7.0  # changed in place: the conversion reads the current values
+    assert np.asarray(y_opt)[1, 0] == 7.0 and y_opt.full()[1, 0] == 7.0
+    assert type(y_opt * 2) is cs.DM and float((y_opt * 2)[1]) == 14.0
+    again = pickle.loads(pickle.dumps(y_opt))
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(y_opt))

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-from typing import Any, Optional, Tuple
+from typing import Any, Optional, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -30,9 +30,30 @@ _BEGIN, _END = 2 * _WORD, 3 * _WORD
 
 
 def _new_dm(sparsity: cs.Sparsity) -> cs.DM:
-    dm = cs.DM.__new__(cs.DM)
+    dm = ResultDM.__new__(ResultDM)
     cs._casadi.DM_swiginit(dm, cs._casadi.new_DM(sparsity))
     return dm
+
+
+class ResultDM(cs.DM):
+    """The ``DM`` a solve returns: a ``casadi.DM`` in every respect, whose conversion to NumPy
+    (``np.asarray(dm)``, ``dm.full()``) reads its own nonzeros directly (:func:`dense_values`), in
+    about a third of the time of CasADi's own through SWIG. It reads the current values, so a DM
+    changed in place converts as changed; arithmetic on it gives plain ``DM`` objects.
+    """
+
+    __slots__ = ()
+
+    def __array__(self, dtype=None, copy=None):
+        values = dense_values(self)
+        if values is None:
+            values = cs.DM.full(self)
+        return values if dtype is None else values.astype(dtype, copy=False)
+
+    def full(self) -> np.ndarray:
+        """The values as a dense ``size1 × size2`` array (as ``casadi.DM.full``)."""
+        values = dense_values(self)
+        return cast(np.ndarray, cs.DM.full(self)) if values is None else values
 
 
 def _nonzeros_address(dm: cs.DM) -> int:
