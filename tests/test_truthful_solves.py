@@ -60,6 +60,7 @@ BACKENDS = {
     "fast-qrqp": lambda o, opts=None: optas.CasADiSolver(o).setup("qrqp", opts, fast=True),
     "fast-osqp": lambda o, opts=None: optas.CasADiSolver(o).setup("osqp", opts, fast=True),
     "compiled-qrqp": lambda o, opts=None: optas.CasADiSolver(o).setup("qrqp", opts, fast=True, compile=True),
+    "compiled-daqp": lambda o, opts=None: optas.CasADiSolver(o).setup("daqp", opts, fast=True, compile=True),
     "fast-sqpmethod": lambda o, opts=None: optas.CasADiSolver(o).setup("sqpmethod", {**SQP, **(opts or {})},
                                                                         fast=True),
     "fast-ipopt": lambda o, opts=None: optas.CasADiSolver(o).setup("ipopt", opts, fast=True),
@@ -155,7 +156,8 @@ def test_a_nan_in_the_middle_of_a_loop_fails_that_cycle_only(name):
             assert_failed_truthfully(solver, "Solve_Succeeded")
 
 
-@pytest.mark.parametrize("name", ["casadi-ipopt", "casadi-qrqp", "fast-daqp", "compiled-qrqp", "osqp", "slsqp"])
+@pytest.mark.parametrize("name", ["casadi-ipopt", "casadi-qrqp", "fast-daqp", "compiled-qrqp", "compiled-daqp", "osqp",
+                                  "slsqp"])
 def test_a_backend_that_raises_fails_the_cycle_and_the_solver_recovers(name, monkeypatch):
     solver = BACKENDS[name](qp_switch())
     solver.reset_parameters({"lim": 3.0})
@@ -172,6 +174,21 @@ def test_a_backend_that_raises_fails_the_cycle_and_the_solver_recovers(name, mon
     monkeypatch.setattr(solver, "_solve", real)
     np.testing.assert_allclose(y_of(solver), [1.0, 1.0], atol=1e-6)
     assert solver.did_solve()
+
+
+def test_a_failed_compiled_daqp_solve_is_named_by_the_plugin_and_recovers():
+    # DAQP's whole solve is generated and linked against the DAQP library in CasADi's wheel
+    solver, other = BACKENDS["compiled-daqp"](qp_switch()), BACKENDS["casadi-qrqp"](qp_switch())
+    assert solver._fast.compiled == "solver loop and problem functions"
+    for lim, feasible in ((1.5, True), (0.5, False), (3.0, True), (0.9, False)):
+        for s in (solver, other):
+            s.reset_parameters({"lim": lim})
+        y, y_other = y_of(solver), y_of(other)
+        assert solver.did_solve() == other.did_solve() == feasible, (lim, solver.status, other.status)
+        if feasible:  # the reference: another QP solver
+            np.testing.assert_allclose(y, y_other, atol=1e-7)
+        else:
+            assert "infeasible" in solver.status.status and "primal infeasible" in solver.status.status
 
 
 def test_a_failed_compiled_qp_loop_never_returns_the_previous_answer():
@@ -231,7 +248,8 @@ def test_a_fixed_value_within_the_tolerance_of_its_limit_wins(name):
         np.testing.assert_allclose(x, [0.5, v], atol=1e-6)  # analytic: x₀ = ½, x₁ the fixed value
 
 
-@pytest.mark.parametrize("name", ["casadi-ipopt", "fast-daqp", "compiled-qrqp", "osqp", "cvxopt", "slsqp"])
+@pytest.mark.parametrize("name", ["casadi-ipopt", "fast-daqp", "compiled-qrqp", "compiled-daqp", "osqp", "cvxopt",
+                                  "slsqp"])
 def test_a_fixed_value_beyond_its_limit_is_named_and_the_solver_recovers(name):
     solver = BACKENDS[name](box_problem())
     solver.reset_parameters({"v": 1.2})

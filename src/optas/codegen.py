@@ -110,7 +110,8 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: S
 
 
 def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
-                   verbose: bool, patch: Optional[Callable[[str], str]] = None) -> Optional[Path]:
+                   verbose: bool, patch: Optional[Callable[[str], str]] = None,
+                   libraries: Sequence[str] = ()) -> Optional[Path]:
     """Generate ``functions`` into one C file and compile it to ``<cache>/<stem>_<key>.so`` (reused when present).
 
     ``patch`` rewrites the generated source before it is compiled (it raises ``ValueError`` when the
@@ -139,7 +140,7 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
             path = Path(tmp) / source
             path.write_text(patch(path.read_text()))
         partial = Path(tmp) / f"{stem}_{key}.so"
-        cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), "-lm"]
+        cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), *libraries, "-lm"]
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
             warnings.warn(f"optas: compiling {stem!r} failed ({result.stderr.strip()[:300]}); running it "
@@ -155,14 +156,38 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
 
 
 def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False,
-                     patch: Optional[Callable[[str], str]] = None, patch_id: str = "") -> cs.Function:
+                     patch: Optional[Callable[[str], str]] = None, patch_id: str = "",
+                     libraries: Sequence[str] = ()) -> cs.Function:
     """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present.
 
     ``patch`` (named ``patch_id`` in the cache key) rewrites the generated source: see :func:`_build_library`.
+    ``libraries``: archives linked after the source (what a plugin's generated calls need:
+    :func:`plugin_build_needs`).
     """
-    library = _build_library([f], function_hash(f, flags, (patch_id,) if patch else ()), f.name(), flags, verbose,
-                             patch)
+    extra = ((patch_id,) if patch else ()) + tuple(libraries)
+    library = _build_library([f], function_hash(f, flags, extra), f.name(), flags, verbose, patch, libraries)
     return f if library is None else cs.external(f.name(), str(library))
+
+
+def _daqp_build_needs() -> Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]:
+    root = Path(cs.__file__).parent
+    include, archive = root / "include", root / "libdaqpstat.a"
+    if not ((include / "daqp" / "api.h").exists() and archive.exists()):
+        return None
+    return (f"-I{include}",), (str(archive),)
+
+
+#: plugins whose generated code calls a library of their own: ``() → (compiler flags, libraries)``, or
+#: ``None`` where it is missing. DAQP's headers and static library come in CasADi's wheel.
+_PLUGIN_BUILD_NEEDS: Dict[str, Callable[[], Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]]] = {
+    "daqp": _daqp_build_needs,
+}
+
+
+def plugin_build_needs(plugin: str) -> Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]:
+    """Extra compiler flags and libraries for generated code that calls ``plugin`` (``None``: not here)."""
+    needs = _PLUGIN_BUILD_NEEDS.get(plugin)
+    return ((), ()) if needs is None else needs()
 
 
 #: NLP plugins that take their derivative functions as options: option → the plugin's own

@@ -28,7 +28,7 @@ from typing import Callable, ContextManager, Iterator, List, Optional, Tuple
 import casadi as cs
 import numpy as np
 
-from ..codegen import compile_function, find_compiler
+from ..codegen import DEFAULT_FLAGS, compile_function, find_compiler, plugin_build_needs
 from ..optimization import Optimization, violation_measure
 from ._numeric import BufferedFunction
 from .casadi_options import native_stdout_silenced
@@ -85,9 +85,10 @@ class FastCall:
                 if not self.loop.thread_safe:
                     self._loop_lock = lock_for(self.loop.function)
                 self.compiled = "solver loop and problem functions"
-        if want and kind == "qp":
+        needs = plugin_build_needs(plugin_name) if want and kind == "qp" else None
+        if needs is not None:
             try:  # the whole solve, plugin loop included, as one C library
-                self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check)))
+                self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check), *needs))
                 self.compiled = "solver loop and problem functions"
             except Exception:
                 pass  # this plugin's loop has no C code generation: it keeps its native loop
@@ -268,7 +269,7 @@ def _message(e: Exception) -> str:
     return lines[-1] if lines else type(e).__name__
 
 
-def _compile_quietly(f: cs.Function) -> cs.Function:
+def _compile_quietly(f: cs.Function, flags: Tuple[str, ...] = (), libraries: Tuple[str, ...] = ()) -> cs.Function:
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a failed compile must fall back, not half-work
-        return compile_function(f)
+        return compile_function(f, (*DEFAULT_FLAGS, *flags), libraries=libraries)
