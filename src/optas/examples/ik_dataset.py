@@ -56,14 +56,14 @@ def pose_ik_problem(urdf: str, ee: str) -> Tuple[optas.RobotModel, "optas.optimi
 
 
 def _transforms(robot: optas.RobotModel, ee: str, Q: np.ndarray) -> np.ndarray:
-    """World transforms of ``ee`` (n×4×4) at the rows of ``Q`` (n×ndof), in one mapped call."""
-    key = (id(robot), ee, Q.shape[0])
-    fk = _FK.get(key)
+    """World transforms of ``ee`` (n×4×4) at the rows of ``Q`` (n×ndof, rad), in one mapped call."""
+    cached = _FK.get((id(robot), ee))
+    if cached is None:  # the entry keeps the robot alive, so its id names no other robot while cached
+        cached = _FK[(id(robot), ee)] = (robot, compile_function(robot.get_global_link_transform_function(ee)), {})
+    _, single, mapped = cached
+    fk = mapped.get(Q.shape[0])
     if fk is None:  # CasADi's map over the compiled single-configuration function: one native call for all rows
-        single = _COMPILED_FK.get((id(robot), ee))
-        if single is None:
-            single = _COMPILED_FK[(id(robot), ee)] = compile_function(robot.get_global_link_transform_function(ee))
-        fk = _FK[key] = BufferedFunction(single.map(Q.shape[0]))  # DM in and out would cost 5× the FK
+        fk = mapped[Q.shape[0]] = BufferedFunction(single.map(Q.shape[0]))  # DM in and out: 5× the FK's cost
     fk.inputs[0][:] = Q.ravel()  # the n×ndof rows are the 7×n input's columns, column-major
     fk.run()
     # the map puts the n 4×4 blocks side by side (4 × 4n), column-major: block i, column c, row r
@@ -71,8 +71,8 @@ def _transforms(robot: optas.RobotModel, ee: str, Q: np.ndarray) -> np.ndarray:
     return T
 
 
-_FK: Dict[Tuple[int, str, int], Any] = {}  # the mapped forward kinematics of (robot, ee, n)
-_COMPILED_FK: Dict[Tuple[int, str], Any] = {}  # its compiled single-configuration function (disk-cached)
+#: (robot, ee) → (the robot, its compiled single-configuration FK, that FK mapped over n rows by n)
+_FK: Dict[Tuple[int, str], Tuple[optas.RobotModel, Any, Dict[int, BufferedFunction]]] = {}
 
 
 def random_targets(robot: optas.RobotModel, ee: str, n: int, seed: int = 0) -> Dict[str, np.ndarray]:

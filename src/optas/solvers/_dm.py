@@ -44,7 +44,7 @@ class ResultDM(cs.DM):
 
     __slots__ = ()
 
-    def __array__(self, dtype=None, copy=None):
+    def __array__(self, dtype: Any = None, copy: Optional[bool] = None) -> np.ndarray:
         values = dense_values(self)
         if values is None:
             values = cs.DM.full(self)

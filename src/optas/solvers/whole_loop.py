@@ -34,7 +34,7 @@ from __future__ import annotations
 import re
 import threading
 import warnings
-from typing import Callable, Dict, NamedTuple, Optional
+from typing import Any, Callable, Dict, NamedTuple, Optional, Union
 
 import casadi as cs
 import numpy as np
@@ -148,8 +148,9 @@ class KKTTest(NamedTuple):
             return cls(True, float(options.get("tol_du", 1e-6)), float(feasibility_tol))
         return cls(False, STATIONARITY_TOL, float(feasibility_tol))
 
-    def confirmed(self, violation, stationarity, size, complementarity):
-        """True (elementwise, for arrays) where the answer is confirmed."""
+    def confirmed(self, violation: Union[float, np.ndarray], stationarity: Union[float, np.ndarray],
+                  size: Union[float, np.ndarray], complementarity: Union[float, np.ndarray]) -> Any:
+        """True (a bool, or elementwise for arrays) where the answer is confirmed."""
         if not self.absolute:
             stationarity = stationarity / size
         return ((violation <= self.feasibility_tol) & (stationarity <= self.stationarity_tol)
