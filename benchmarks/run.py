@@ -39,7 +39,8 @@ GROUPS = ("fig8", "tracik", "long_horizon", "mpc", "arm_mpc")
 FIG8_SOLVERS = ("slsqp", "ipopt", "sqpmethod", "fast")
 LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for long horizons
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
-ARM_MPC_SOLVERS = ("ipopt", "fast")  # fast = setup("auto"); the published package runs IPOPT only
+# fast = setup("auto"); auto-rti: setup("auto", real_time_iterations=1); the published package runs IPOPT only
+ARM_MPC_SOLVERS = ("ipopt", "fast", "auto-rti")
 
 
 # --------------------------------------------------------------------------
@@ -309,24 +310,25 @@ def targets_rows() -> list[list[str]]:
             extra = 1e3 * (stats_ms(dm_in)["median"] - stats_ms(numpy_in)["median"])
             add(f"fig-8 manip{manip}: optas.DM inputs cost <= 10 us more than NumPy (median)", f"{extra:+.1f} us",
                 extra <= 10.0)
-    fast, ipopt_ours = load("ours", "arm_mpc_fast"), load("ours", "arm_mpc_ipopt")
-    pub = load("published", "arm_mpc_ipopt")
-    if fast and fast.get("status") == "ok":
+    ipopt_ours, pub = load("ours", "arm_mpc_ipopt"), load("published", "arm_mpc_ipopt")
+    for name, key in (("auto", "arm_mpc_fast"), ("auto, real-time iterations", "arm_mpc_auto-rti")):
+        fast = load("ours", key)
+        if not fast or fast.get("status") != "ok":
+            continue
         t = stats_ms(fast)
-        add("arm MPC auto: median <= 1 ms", f"{t['median']:.2f} ms", t["median"] <= 1.0)
-        add("arm MPC auto: p99 <= 2 ms", f"{t['p99']:.2f} ms", t["p99"] <= 2.0)
-        add("arm MPC auto: every cycle solved", solved_cell(fast), all(fast["solved"]))
-        add("arm MPC auto: obstacle violated by <= 1 mm", f"{1e3 * min(fast['clearance_m']):.3f} mm",
+        add(f"arm MPC {name}: median <= 1 ms", f"{t['median']:.2f} ms", t["median"] <= 1.0)
+        add(f"arm MPC {name}: p99 <= 2 ms", f"{t['p99']:.2f} ms", t["p99"] <= 2.0)
+        add(f"arm MPC {name}: every cycle solved", solved_cell(fast), all(fast["solved"]))
+        add(f"arm MPC {name}: obstacle violated by <= 1 mm", f"{1e3 * min(fast['clearance_m']):.3f} mm",
             min(fast["clearance_m"]) >= -1e-3)
-        ref = ipopt_ours if ipopt_ours and ipopt_ours.get("status") == "ok" else None
-        if ref:
+        if ipopt_ours and ipopt_ours.get("status") == "ok":
             e_fast = sum(fast["pos_err_m"]) / len(fast["pos_err_m"])
-            e_ref = sum(ref["pos_err_m"]) / len(ref["pos_err_m"])
-            add("arm MPC auto: tracking within 10 % of IPOPT's", f"{1e3 * e_fast:.1f} / {1e3 * e_ref:.1f} mm",
+            e_ref = sum(ipopt_ours["pos_err_m"]) / len(ipopt_ours["pos_err_m"])
+            add(f"arm MPC {name}: tracking within 10 % of IPOPT's", f"{1e3 * e_fast:.1f} / {1e3 * e_ref:.1f} mm",
                 e_fast <= 1.1 * e_ref)
         if pub and pub.get("status") == "ok":
             r = stats_ms(pub)["median"] / t["median"]
-            add("arm MPC auto: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
+            add(f"arm MPC {name}: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
     return rows
 
 

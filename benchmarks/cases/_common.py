@@ -105,12 +105,13 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
         )
     if name == "fast" and fast_config() is None:
         name = "auto"
-    if name == "auto":
+    if name in ("auto", "auto-rti"):
+        extra = {"real_time_iterations": 1} if name == "auto-rti" else {}
         try:
-            solver = optas.CasADiSolver(opt).setup("auto")
+            solver = optas.CasADiSolver(opt).setup("auto", **extra)
         except (ValueError, ImportError, TypeError, RuntimeError) as e:  # the published package has no "auto"
-            raise NotAvailable(f"setup('auto') not accepted: {type(e).__name__}: {e}") from e
-        return solver, f"auto: {solver.picked}"
+            raise NotAvailable(f"setup('auto', **{extra}) not accepted: {type(e).__name__}: {e}") from e
+        return solver, f"auto: {solver.picked}" + (", one real-time SQP step per cycle" if extra else "")
     if name == "fast":
         cfg = fast_config() or {}
         if case is not None and case in cfg:

@@ -88,7 +88,7 @@ def body(args):
 
 def main(argv=None):
     p = C.base_parser(__doc__.splitlines()[0])
-    p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqpmethod", "fast", "auto"])
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqpmethod", "fast", "auto", "auto-rti"])
     p.add_argument("--cycles", type=int, default=200)
     args = p.parse_args(argv)
     return C.run_case(f"arm_mpc/{args.solver}", args, body)

@@ -255,7 +255,7 @@ class Solver(abc.ABC):
         # a failure text starts with its category: "backend error: ...", "infeasible bounds: ..."
         self._status = SolveStatus(success, text, failure.split(":")[0] if failure else None, violation,
                                    time.perf_counter() - start, report.result, report.stats, report.iterations_key,
-                                   conflicts)
+                                   conflicts, report.optimal)
         self._x_opt = x
         if self.error_on_fail and not success:
             error = InfeasibleError if conflicts else SolveError

@@ -18,7 +18,7 @@ from .casadi_options import (
     plugin_stats,
 )
 from .fast_path import _message
-from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category
 
 NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
                "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
@@ -48,6 +48,31 @@ def _available(kind: str, name: str) -> bool:
         return False
 
 
+#: NLP plugins whose step count bounds a solve (``real_time_iterations``)
+REAL_TIME_PLUGINS = ("sqpmethod",)
+
+
+def _real_time_steps(given_k: Any, plugin: str, user_options: Mapping, picked: Any) -> int:
+    """``real_time_iterations`` checked: a step count for an SQP plugin, at odds with no option."""
+    if isinstance(given_k, bool) or not isinstance(given_k, (int, np.integer)) or given_k < 0:
+        raise ValueError(f"real_time_iterations must be a whole number of SQP steps (0: solve to convergence), "
+                         f"got {given_k!r}")
+    k = int(given_k)
+    if not k:
+        return 0
+    if plugin not in REAL_TIME_PLUGINS:
+        why = (f"setup('auto') picked {plugin!r} ({picked.reason})" if picked is not None
+               else f"{plugin!r} is not an SQP plugin")
+        qp = " A QP is solved exactly in one call: drop real_time_iterations." if plugin in QP_PLUGINS else ""
+        raise ValueError(f"real_time_iterations applies to {', '.join(map(repr, REAL_TIME_PLUGINS))} on an NLP; "
+                         f"{why}.{qp}")
+    given = user_options.get("max_iter")
+    if given is not None and given != k:
+        raise ValueError(f"solver option max_iter={given!r} is at odds with real_time_iterations={k} (which sets "
+                         "max_iter): give one of them")
+    return k
+
+
 def available_plugins() -> dict:
     """Installed CasADi plugins: ``{"nlp": [...], "qp": [...]}``."""
     return {"nlp": [p for p in NLP_PLUGINS if _available("nlp", p)],
@@ -57,9 +82,12 @@ def available_plugins() -> dict:
 class CasADiSolver(Solver):
     """Solve with a CasADi plugin, created once in :meth:`setup` and reused by every :meth:`solve`."""
 
+    #: SQP steps per solve (``setup(..., real_time_iterations=k)``); 0: every solve runs to convergence
+    real_time_iterations: int = 0
+
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
-              feasibility_tol: Optional[float] = None) -> "CasADiSolver":
+              feasibility_tol: Optional[float] = None, real_time_iterations: int = 0) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -89,8 +117,15 @@ class CasADiSolver(Solver):
                 (``qrqp``) is compiled loop and all, for the others the QP data is. A compiled
                 loop reports no iteration count (``-1``).
             feasibility_tol: the solver's :attr:`feasibility_tol` (default: as constructed, 1e-6).
+            real_time_iterations: ``k > 0``: every solve takes at most ``k`` SQP steps from the seed
+                (real-time iterations, for a controller that seeds each cycle with its shifted
+                previous plan; ``sqpmethod`` only). A solve that took all ``k`` is solved when its
+                point holds the constraints (``did_solve()``), with a status that says it did not
+                converge and ``stats()["converged"]`` False; one that converged sooner is an
+                ordinary solve. 0 (default): solve to convergence.
         """
         self.picked = None
+        user_options = dict(solver_options or {})
         if solver_name == "auto":
             from .auto import choose
 
@@ -107,6 +142,9 @@ class CasADiSolver(Solver):
         if user.pop("error_on_fail", False):
             self.error_on_fail = True
         options = plugin_options(solver_name, user)
+        self.real_time_iterations = _real_time_steps(real_time_iterations, solver_name, user_options, self.picked)
+        if self.real_time_iterations:
+            options["max_iter"] = self.real_time_iterations
         self.solver_name = solver_name
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
@@ -131,7 +169,9 @@ class CasADiSolver(Solver):
 
             self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile),
                                   plugin_name=solver_name, feasibility_tol=self.feasibility_tol,
-                                  make_sx_plugin=self._make_sx_plugin if self._kind == "nlp" else None)
+                                  # a generated loop's answers are KKT-checked: real-time steps never pass
+                                  make_sx_plugin=(self._make_sx_plugin if self._kind == "nlp"
+                                                  and not self.real_time_iterations else None))
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
         else:
@@ -148,6 +188,8 @@ class CasADiSolver(Solver):
             return f"CasADiSolver({type(self.opt).__name__}, not set up)"
         how = (", fast path" + (f", compiled ({self._fast.compiled})" if self._fast.compiled != "no" else "")
                if self._fast is not None else "")
+        k = self.real_time_iterations
+        how += f", real-time iterations: {k} SQP step{'s' if k > 1 else ''} per solve" if k else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
 
@@ -231,6 +273,7 @@ class CasADiSolver(Solver):
             elif stats:
                 given: Mapping = stats
                 report = report._replace(stats=plugin_stats(name, lambda: given))
+            report = self._real_time_report(report)
             if not report.converged and self._no_iterate(report.stats):
                 x, report = self._x0.copy(), report._replace(result=SEED)
             self._report = report
@@ -261,9 +304,23 @@ class CasADiSolver(Solver):
         elif self._no_iterate(stats):
             self._report = BackendReport(False, str(stats.get("return_status", "")), stats, SEED)
             return cast(np.ndarray, self._x0.copy())
-        self._report = BackendReport(converged, str(stats.get("return_status", "")), stats,
-                                     SOLUTION if converged else LAST_ITERATE)
+        self._report = self._real_time_report(BackendReport(converged, str(stats.get("return_status", "")), stats,
+                                                            SOLUTION if converged else LAST_ITERATE))
         return cast(np.ndarray, out["x"].full().ravel())
+
+    def _real_time_report(self, report: BackendReport) -> BackendReport:
+        """A real-time iteration that took all its steps is an answer, not a failure: its point is then
+        measured against the constraints like any other. Other failures (a QP step that failed, NaN)
+        stay failures, in the plugin's words."""
+        if not self.real_time_iterations or report.converged or report.result != LAST_ITERATE:
+            return report
+        stats = report.stats() if callable(report.stats) else report.stats
+        backend = str(stats.get("return_status", ""))
+        if failure_category(backend) != "maximum iterations":
+            return report._replace(stats=stats)
+        k = self.real_time_iterations
+        words = f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged (backend: {backend})"
+        return report._replace(converged=True, status=words, stats=stats, result=SOLUTION, optimal=False)
 
     def _no_iterate(self, stats) -> bool:
         """True when this plugin's ``x`` of a failed solve is no iterate (see ``NO_ITERATE_WHEN_INFEASIBLE``)."""

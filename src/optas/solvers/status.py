@@ -51,6 +51,9 @@ class BackendReport(NamedTuple):
             (the fast path does, natively); ``None`` lets the solver measure it.
         failure: what failed, in words starting with its category (``"backend error: ..."``), when
             ``converged`` is False and the backend knows better than its status text.
+        optimal: the answer is the backend's converged optimum; False for a real-time iteration that
+            took all its steps (``converged`` is then True: the answer counts when it holds its
+            constraints, and the status says that it did not converge).
     """
 
     converged: bool
@@ -60,6 +63,7 @@ class BackendReport(NamedTuple):
     iterations_key: str = "iter_count"
     max_violation: Optional[float] = None
     failure: Optional[str] = None
+    optimal: bool = True
 
 
 class SolveStatus:
@@ -82,19 +86,22 @@ class SolveStatus:
             final point of a failed solve) or ``"seed"`` (the backend gave none).
         backend_stats: the backend's own statistics (a dict).
         conflicts: for ``"infeasible bounds"``, the :class:`~optas.bounds.BoundConflict` records.
+        converged: solved, and the backend converged to an optimum (a real-time iteration that took
+            all its steps is solved when it holds its constraints, but did not converge).
 
     The backend's statistics (and, on the control-loop fast path, the iteration count and
     the status text of a success) are read from the backend when first asked for, until the
     next solve replaces them; a status kept past the next solve keeps what was read by then.
     """
 
-    __slots__ = ("success", "failure", "max_violation", "solve_time", "result", "conflicts", "_status",
+    __slots__ = ("success", "converged", "failure", "max_violation", "solve_time", "result", "conflicts", "_status",
                  "_stats", "_source", "_iterations_key")
 
     def __init__(self, success: bool, status: Optional[str], failure: Optional[str], max_violation: float,
                  solve_time: float, result: str, stats: Union[Mapping, Callable[[], Mapping]],
-                 iterations_key: str = "iter_count", conflicts: Sequence = ()):
+                 iterations_key: str = "iter_count", conflicts: Sequence = (), optimal: bool = True):
         self.success = bool(success)
+        self.converged = self.success and bool(optimal)
         self.failure = failure
         self.max_violation = float(max_violation)
         self.solve_time = float(solve_time)
@@ -152,11 +159,12 @@ class SolveStatus:
 
     def as_stats(self) -> Dict:
         """The published ``stats()`` dict: the backend's statistics with ``success`` and ``return_status``
-        (the backend's text on success, what failed otherwise), plus ``max_violation``, ``solve_time``,
-        ``result`` and ``failure``."""
+        (the backend's text on success, what failed otherwise), plus ``converged``, ``max_violation``,
+        ``solve_time``, ``result`` and ``failure``."""
         out = dict(self.backend_stats)
-        out.update(success=self.success, return_status=self.status, max_violation=self.max_violation,
-                   solve_time=self.solve_time, result=self.result, failure=self.failure)
+        out.update(success=self.success, converged=self.converged, return_status=self.status,
+                   max_violation=self.max_violation, solve_time=self.solve_time, result=self.result,
+                   failure=self.failure)
         return out
 
     def __repr__(self) -> str:
