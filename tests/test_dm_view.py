@@ -4,6 +4,8 @@ import casadi as cs
 import numpy as np
 import pytest
 
+import optas
+import optas.exceptions
 from optas.solvers import _dm
 from optas.solvers._dm import DMView
 
@@ -87,3 +89,48 @@ def test_solve_results_convert_to_numpy_from_their_own_memory():
     assert type(y_opt * 2) is cs.DM and float((y_opt * 2)[1]) == 14.0
     again = pickle.loads(pickle.dumps(y_opt))
     np.testing.assert_array_equal(np.asarray(again), np.asarray(y_opt))
+
+
+def _two_label_solver():
+    b = optas.OptimizationBuilder(T=1)
+    x = b.add_decision_variables("x", 3, 2)
+    t = b.add_parameter("t", 3, 2)
+    v = b.add_parameter("v", 4)
+    b.add_cost_term("c", optas.sumsqr(x - t) + optas.sumsqr(v[:3]))
+    return optas.CasADiSolver(b.build()).setup("ipopt")
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_dm_seeds_and_parameters_are_written_as_their_arrays_are(fast, monkeypatch):
+    if not fast:  # the layout probe failed: every DM goes through its NumPy conversion
+        monkeypatch.setattr(_dm, "fast_path_works", lambda: False)
+    solver = _two_label_solver()
+    T = np.arange(6.0).reshape(3, 2) - 2.5
+    cases = [({"t": T, "v": [1.0, 2.0, 3.0, 4.0]}),
+             ({"v": np.array([[1.0, 2.0, 3.0, 4.0]])}),  # a row for a column: a vector of the right size
+             ({"t": T[:, :1].repeat(2, axis=1)})]
+    for values in cases:
+        solver.reset_parameters({k: np.asarray(a, dtype=float) for k, a in values.items()})
+        expected = solver._p.copy()
+        solver.reset_parameters({k: optas.DM(np.asarray(a, dtype=float)) for k, a in values.items()})
+        np.testing.assert_array_equal(solver._p, expected)
+    solver.reset_initial_seed({"x": optas.DM(T)})
+    np.testing.assert_array_equal(solver._x0, T.ravel(order="F"))
+    # a sparse DM is converted, its structural zeros as zeros
+    sparse = optas.DM(cs.Sparsity.diag(4), [1.0, 2.0, 3.0, 4.0])[:, 0]
+    solver.reset_parameters({"v": sparse})
+    np.testing.assert_array_equal(solver._p[-4:], [1.0, 0.0, 0.0, 0.0])
+
+
+def test_a_dm_of_the_wrong_shape_or_with_nan_is_refused_in_words():
+    solver = _two_label_solver()
+    with pytest.raises(optas.exceptions.ShapeError, match=r"'t': expected shape 3×2, got \(2, 3\)"):
+        solver.reset_parameters({"t": optas.DM(np.ones((2, 3)))})
+    bad = np.ones((3, 2))
+    bad[1, 1] = np.nan
+    with pytest.raises(optas.exceptions.NonFiniteValueError, match=r"'t': entry \[1,1\] is nan"):
+        solver.reset_parameters({"v": optas.DM([1.0, 2.0, 3.0, 4.0]), "t": optas.DM(bad)})
+    assert np.isfinite(solver._p).all()  # the refused value is not kept
+    with pytest.warns(RuntimeWarning, match=r"parameter 'v' entry \[3,0\] is inf; no expression"):
+        solver.reset_parameters({"v": optas.DM([1.0, 2.0, 3.0, np.inf])})  # v[3] is unused: passed on
+    assert solver._p[-1] == np.inf

@@ -172,6 +172,17 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
 _HEAD = ctypes.c_uint64 * 3
 
 
+def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
+    """``(size1, size2, address of the nonzeros)`` of a dense ``dm``, for a caller that copies its
+    values straight into a buffer of its own (``ctypes.memmove``, column-major); ``None`` for a
+    sparse ``DM`` or where :func:`fast_path_works` found another layout."""
+    if not fast_path_works():
+        return None
+    node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)[:]  # a slice unpacks faster than the array
+    m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
+    return (m, n, begin) if end - begin == 8 * m * n else None
+
+
 @functools.lru_cache(maxsize=64)
 def _doubles(k: int) -> Any:
     """The ctypes array type of ``k`` doubles (making one costs more than the copy)."""

@@ -25,6 +25,7 @@ reports work through index slices precomputed once at construction.
 from __future__ import annotations
 
 import abc
+import ctypes
 import functools
 import math
 import time
@@ -37,7 +38,7 @@ import numpy as np
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..layout import Slot
 from ..optimization import ConstraintCheck, Optimization, Violation
-from ._dm import DMView, dense_values
+from ._dm import DMView, dense_head, dense_values
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
@@ -104,6 +105,7 @@ class Solver(abc.ABC):
         nx, np_ = optimization.nx, optimization.np
         self._x0: np.ndarray = np.zeros(nx)
         self._p: np.ndarray = np.zeros(np_)
+        self._x0_address, self._p_address = int(self._x0.ctypes.data), int(self._p.ctypes.data)
         self.layout = optimization.layout
         # concat(x, p) of the last solve; the result DMs are read straight out of it
         self._xp: np.ndarray = np.zeros(nx + np_)
@@ -145,7 +147,11 @@ class Solver(abc.ABC):
 
     # ------------------------------------------------------------------ labels
 
-    def _write(self, target: np.ndarray, slot: Slot, key: str, value, parameters: bool = False) -> None:
+    def _write(self, target: np.ndarray, slot: Slot, key: str, value) -> None:
+        """Write one label's value into its slot of ``target`` (checked for finite values by the caller)."""
+        if type(value) is not np.ndarray and slot.rows is None and isinstance(value, cs.DM) \
+                and self._write_dm(target, slot, value):
+            return
         a = value if type(value) is np.ndarray and value.dtype == np.float64 else _to_array(value, key)
         m, n = slot.shape
         if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
@@ -159,10 +165,32 @@ class Solver(abc.ABC):
         else:
             full = f" (or {slot.full_rows}×{n} with every joint)" if slot.rows is not None else ""
             raise ShapeError(f"{key!r}: expected shape {m}×{n}{full}, got {a.shape}")
-        # The sum is the cheap test; it can overflow on finite entries, so the exact test confirms.
-        if not math.isfinite(flat.sum()) and not np.isfinite(flat).all():
-            self._check_non_finite(slot, key, flat, parameters)
         target[slot.start: slot.start + slot.size] = flat
+
+    def _write_dm(self, target: np.ndarray, slot: Slot, value: cs.DM) -> bool:
+        """Copy a dense ``DM`` of the slot's shape (or a vector of its size, for a vector slot) straight
+        from its memory into ``target``: a control loop that passes DMs pays ~3 µs each, against ~8 µs
+        through a NumPy array. False (nothing written) when it is not such a ``DM``: the caller then
+        converts it, and refuses a wrong shape in words."""
+        head = dense_head(value)
+        if head is None:
+            return False
+        dm_m, dm_n, address = head
+        m, n = slot.shape
+        if (dm_m, dm_n) != (m, n) and not (dm_m * dm_n == m * n and min(dm_m, dm_n) == 1 and min(m, n) == 1):
+            return False
+        start = self._address_of(target) + 8 * slot.start
+        ctypes.memmove(start, address, 8 * slot.size)  # both column-major: one copy
+        return True
+
+    def _address_of(self, target: np.ndarray) -> int:
+        """The data address of ``target``; of the solver's own seed and parameter buffers without asking
+        NumPy (``target.ctypes.data`` costs ~1.5 µs)."""
+        if target is self._p:
+            return self._p_address
+        if target is self._x0:
+            return self._x0_address
+        return int(target.ctypes.data)
 
     def _check_non_finite(self, slot: Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
         """Refuse NaN/inf where the problem uses the value; warn once per label where nothing does."""
@@ -196,6 +224,7 @@ class Solver(abc.ABC):
     def _write_dict(self, target: np.ndarray, values: Optional[Mapping[str, object]], parameters: bool) -> None:
         """Write ``values`` (label → array) into the stacked ``target`` (x or p), checking every key."""
         layout = self.layout
+        written = []
         for key, value in (values or {}).items():
             slot = layout.p_slot(key) if parameters else layout.x_slot(key)
             if slot is None:
@@ -206,7 +235,18 @@ class Solver(abc.ABC):
                 if layout.p_slot(key) is not None:
                     raise KeyError(f"{key!r} is a parameter; set it with reset_parameters")
                 raise unknown_name("decision variable", key, list(layout.x) + list(layout.x_aliases))
-            self._write(target, slot, key, value, parameters=parameters)
+            self._write(target, slot, key, value)
+            written.append((key, slot))
+        # One test of the whole buffer (reset_* zeroed it first): the sum is the cheap test; it can
+        # overflow on finite entries, so the exact test confirms.
+        if not math.isfinite(np.add.reduce(target)) and not np.isfinite(target).all():
+            for key, slot in written:
+                flat = target[slot.start: slot.start + slot.size]
+                if not np.isfinite(flat).all():
+                    bad = flat.copy()
+                    flat[:] = 0.0  # as reset_* left it: a refused value is not kept
+                    self._check_non_finite(slot, key, bad, parameters)
+                    flat[:] = bad  # allowed (an unused parameter): kept
 
     # ------------------------------------------------------------------ results
 
