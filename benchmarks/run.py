@@ -41,6 +41,8 @@ LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for 
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
 # fast = setup("auto"); auto-rti: setup("auto", real_time_iterations=1); the published package runs IPOPT only
 ARM_MPC_SOLVERS = ("ipopt", "fast", "auto-rti")
+#: issue 16: compile=True on a T = 200 plan finishes compiling within this
+COMPILE_BUDGET_S = 20.0
 
 
 # --------------------------------------------------------------------------
@@ -125,6 +127,15 @@ def plan(args) -> list[dict]:
                 for impl in impls:
                     jobs.append(dict(group="long_horizon", key=f"lh_{s}_T{T}", impl=impl,
                                      script="long_horizon.py", argv=["--solver", s, "--T", str(T)]))
+        # issue 16, item 3: setup("auto") up to T = 800 (linear in T), and compile=True at T = 200,
+        # whose 20 s compile budget gets a timeout of its own
+        for T in Ts + ([] if quick or args.T else [800]):
+            jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
+                             argv=["--solver", "fast", "--T", str(T)]))
+        if not quick and 200 in Ts:
+            jobs.append(dict(group="long_horizon", key="lh_ipopt-compiled_T200", impl="ours",
+                             script="long_horizon.py", argv=["--solver", "ipopt-compiled", "--T", "200"],
+                             timeout=COMPILE_BUDGET_S * 6))
     if "mpc" in only:
         for s in MPC_SOLVERS:
             for impl in impls:
@@ -163,10 +174,11 @@ def run_jobs(jobs, pythons, args) -> None:
         if out.exists():
             out.unlink()
         try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout, env=env, cwd=ROOT)
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=job.get("timeout", args.timeout),
+                               env=env, cwd=ROOT)
             code, err = r.returncode, r.stderr
         except subprocess.TimeoutExpired:
-            code, err = "timeout", f"timed out after {args.timeout} s"
+            code, err = "timeout", f"timed out after {job.get('timeout', args.timeout)} s"
             out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
         dt = time.perf_counter() - t0
         status = "?"
@@ -285,6 +297,56 @@ def fit_exponent(Ts, ys):
     return float(np.polyfit(x, y, 1)[0])
 
 
+def long_horizon_targets() -> list[list[str]]:
+    """Issue 16's long-horizon rows: T = 200 against the published IPOPT, T = 800 linear, compiling T = 200."""
+    rows: list[list[str]] = []
+
+    def ok(d):
+        return d is not None and d.get("status") == "ok"
+
+    pub, ours = load("published", "lh_ipopt_T200"), load("ours", "lh_fast_T200")
+    if ok(pub) and ok(ours):
+        r_bs = (phase(pub, "build") + phase(pub, "setup")) / (phase(ours, "build") + phase(ours, "setup"))
+        r_solve = phase(pub, "solve") / phase(ours, "solve")
+        rows.append(["long horizon T=200 auto: build + setup >= 10x the published IPOPT", f"{r_bs:.1f}x",
+                     "yes" if r_bs >= 10 else "NO"])
+        rows.append(["long horizon T=200 auto: solve >= 20x the published IPOPT", f"{r_solve:.1f}x",
+                     "yes" if r_solve >= 20 else "NO"])
+        if "cost" in pub and "cost" in ours:
+            rel = abs(ours["cost"] - pub["cost"]) / max(abs(pub["cost"]), 1e-12)
+            same = rel <= 0.01 and ours["did_solve"]
+            rows.append(["long horizon T=200 auto: the same optimum (cost within 1 %)",
+                         f"{ours['cost']:.5g} / {pub['cost']:.5g}", "yes" if same else "NO"])
+    fast: list = []
+    for T in (50, 100, 200, 400, 800):
+        d = load("ours", f"lh_fast_T{T}")
+        if ok(d):
+            fast.append((T, d))
+    if fast and fast[-1][0] == 800:
+        d800 = fast[-1][1]
+        rows.append(["long horizon T=800 auto: builds and solves", "solved" if d800["did_solve"] else "not solved",
+                     "yes" if d800["did_solve"] else "NO"])
+        Ts = [T for T, _ in fast]
+        ks = [fit_exponent(Ts, [phase(d, w) for _, d in fast]) for w in ("build", "setup", "solve")]
+        k_mem = fit_exponent(Ts, [d["peak_rss_mb"] - d["rss_after_import_mb"] for _, d in fast])
+        shown = ", ".join(f"{w} {k:.2f}" for w, k in zip(("build", "setup", "solve", "memory"), ks + [k_mem])
+                          if k is not None)
+        linear = all(k is not None and k <= 1.2 for k in ks + [k_mem])
+        rows.append(["long horizon auto, T=50..800: time and memory linear in T (fitted k <= 1.2)", shown,
+                     "yes" if linear else "NO"])
+    comp = load("ours", "lh_ipopt-compiled_T200")
+    if comp is not None:
+        if ok(comp):
+            t = phase(comp, "setup")
+            good = t <= COMPILE_BUDGET_S and comp["did_solve"]
+            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s and converges",
+                         f"{t:.1f} s, {'solved' if comp['did_solve'] else 'not solved'}", "yes" if good else "NO"])
+        else:
+            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s and converges",
+                         str(comp.get("reason", comp.get("status")))[:40], "NO"])
+    return rows
+
+
 def targets_rows() -> list[list[str]]:
     """Issue 16's targets against this run's JSONs (rows only for the cases that ran)."""
     rows = []
@@ -310,6 +372,7 @@ def targets_rows() -> list[list[str]]:
             extra = 1e3 * (stats_ms(dm_in)["median"] - stats_ms(numpy_in)["median"])
             add(f"fig-8 manip{manip}: optas.DM inputs cost <= 10 us more than NumPy (median)", f"{extra:+.1f} us",
                 extra <= 10.0)
+    rows.extend(long_horizon_targets())
     ipopt_ours, pub = load("ours", "arm_mpc_ipopt"), load("published", "arm_mpc_ipopt")
     for name, key in (("auto", "arm_mpc_fast"), ("auto, real-time iterations", "arm_mpc_auto-rti")):
         fast = load("ours", key)
@@ -378,8 +441,6 @@ def report(jobs) -> str:
                       "pub SLSQP / ours med", "pub SLSQP / ours mean"]
             sections.append(("fig-8 IK, the fastest configuration against TracIK (< 1: faster than TracIK) and "
                              "against the published SLSQP with the same cost (> 1: ours faster)", rows, header))
-        if "arm_mpc" not in keys_by_group:
-            sections.append(("issue 16 targets, measured in this run", targets_rows(), ["target", "measured", "holds"]))
 
     lh = keys_by_group.get("long_horizon", [])
     if lh:
@@ -444,8 +505,9 @@ def report(jobs) -> str:
                          "end-effector distance to the target; clearance < 0: inside the sphere",
                          rows, ["arm MPC", "impl", "med ms", "p99 ms", "solved", "mean err mm", "min clear mm",
                                 "setup s", "configuration"]))
-        sections.append(("issue 16 targets, measured in this run", targets_rows(),
-                         ["target", "measured", "holds"]))
+    targets = targets_rows()
+    if targets:  # every issue-16 target this run measured, yes or NO
+        sections.append(("issue 16 targets, measured in this run", targets, ["target", "measured", "holds"]))
 
     loads = []
     for j in jobs:

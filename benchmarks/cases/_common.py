@@ -103,6 +103,14 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
             optas.CasADiSolver(opt).setup("sqpmethod", SQP_QUIET),
             "CasADiSolver sqpmethod/qrqp",
         )
+    if name == "ipopt-compiled":  # issue 16: compile=True on a long plan
+        opts = dict(IPOPT_QUIET)
+        opts.update(ipopt_options or {})
+        try:
+            solver = optas.CasADiSolver(opt).setup("ipopt", opts, fast=True, compile=True)
+        except TypeError as e:  # the published package has no fast path
+            raise NotAvailable(f"setup(..., fast=True, compile=True) not accepted: {e}") from e
+        return solver, "CasADiSolver ipopt, fast path, compiled"
     if name == "fast" and fast_config() is None:
         name = "auto"
     if name in ("auto", "auto-rti"):

@@ -81,8 +81,11 @@ def body(args):
     solution = solver.solve()
     c4, t4 = time.process_time(), time.perf_counter()
     Qs = np.asarray(solution[f"{name}/q"])
+    dQs = np.asarray(solution[f"{name}/dq"])
     P = np.hstack([np.asarray(pos(Qs[:, t])).reshape(3, 1) for t in range(T)])
     track = np.linalg.norm(P - PG, axis=0)
+    # the objective at the answer, computed here (the same formula in either package)
+    cost = float(np.sum(track ** 2) + args.w_dq * np.sum(dQs ** 2))
     clearance = np.linalg.norm(P - centre[:, None], axis=0) - radius
     return {
         "solver_desc": desc,
@@ -96,6 +99,7 @@ def body(args):
         "solve_cpu_s": c4 - c3,
         "iterations": C.iterations(solver),
         "did_solve": bool(solver.did_solve()),
+        "cost": cost,
         "track_err_mean_m": float(track.mean()),
         "track_err_max_m": float(track.max()),
         "min_clearance_m": float(clearance.min()),
@@ -112,7 +116,7 @@ def main(argv=None):
     p.add_argument("--dt", type=float, default=0.1)
     p.add_argument("--w-dq", type=float, default=1e-3)
     p.add_argument("--max-iter", type=int, default=500)
-    p.add_argument("--solver", default="ipopt", choices=["ipopt", "slsqp", "sqpmethod", "fast"])
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "slsqp", "sqpmethod", "fast", "ipopt-compiled"])
     args = p.parse_args(argv)
     return C.run_case(f"long_horizon/{args.solver}/T{args.T}", args, body)
 
