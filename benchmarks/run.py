@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -173,12 +174,18 @@ def run_jobs(jobs, pythons, args) -> None:
         t0 = time.perf_counter()
         if out.exists():
             out.unlink()
+        limit = job.get("timeout", args.timeout)
+        # its own process group: a timeout kills the case and its children (gcc), which would otherwise
+        # keep a core busy under every later case
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+                                start_new_session=True)
         try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=job.get("timeout", args.timeout),
-                               env=env, cwd=ROOT)
-            code, err = r.returncode, r.stderr
+            _, err = proc.communicate(timeout=limit)
+            code = proc.returncode
         except subprocess.TimeoutExpired:
-            code, err = "timeout", f"timed out after {job.get('timeout', args.timeout)} s"
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+            code, err = "timeout", f"timed out after {limit} s"
             out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
         dt = time.perf_counter() - t0
         status = "?"

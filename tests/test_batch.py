@@ -200,6 +200,26 @@ def test_multistart_solves_entries_a_bad_seed_fails_and_is_deterministic(pose_ik
         assert "(restart " in multi.status[i]
 
 
+def test_threads_solve_the_rejected_entries_on_twins_with_the_same_answers(pose_ik):
+    robot, opt = pose_ik
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", {**SQP, "max_iter": 15}, fast=True)
+    params, seeds, _ = ik_batch(robot, 40, seed=5, noise=1.5)  # far seeds: many entries fail in 15 steps
+    x_ref, ok_ref = one_by_one(solver, params, seeds)
+    serial = solver.solve_batch(params, seeds, engine="serial", chunk_size=20)
+    with optas.batch.Threads(2) as th:
+        first = solver.solve_batch(params, seeds, engine=th, chunk_size=20)
+        again = solver.solve_batch(params, seeds, engine=th, chunk_size=20)
+    assert (~ok_ref).sum() >= 6  # entries solved alone, on the solver and on its twin
+    for r in (first, again):
+        np.testing.assert_array_equal(r.x, x_ref)
+        np.testing.assert_array_equal(r.success, ok_ref)
+        failed = np.flatnonzero(~ok_ref)
+        assert [r.status[i] for i in failed] == [serial.status[i] for i in failed]  # the plugin's own words
+    assert first.stats["builds_per_worker"] == {"local": 1}  # one twin, built once ...
+    assert again.stats["builds_per_worker"] == {"local": 0}  # ... and kept on the solver
+    assert any("maximum iterations" in s for s in first.status)
+
+
 # ----------------------------------------------------------------------------- faults, Ray and Dask
 
 

@@ -12,7 +12,8 @@ the round and the batch's seed, so a retried chunk gives the same answers.
 from __future__ import annotations
 
 import contextlib
-from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
+from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -22,6 +23,8 @@ if TYPE_CHECKING:
 
 #: a further test of solved entries: (x, p) → bools (see Solver.solve_batch)
 Accept = Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]]
+#: () → more solvers of the same spec, for the entries solved alone (see solve_entries)
+Helpers = Optional[Callable[[], Sequence["Solver"]]]
 
 
 class ChunkResult(NamedTuple):
@@ -52,12 +55,16 @@ UNCONFIRMED = "not confirmed by the batch map"
 
 
 def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optional[NativeBatch] = None,
-                  accept: Accept = None, alone: bool = True, mapped: bool = True) -> ChunkResult:
+                  accept: Accept = None, alone: bool = True, mapped: bool = True,
+                  helpers: Helpers = None) -> ChunkResult:
     """Solve each row of ``P`` from the same row of ``X0`` (``native``: a mapped batch function;
     ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`).
 
     ``alone``: solve the entries the map could not confirm again one by one, through the solver's own
     path (else they are failed, :data:`UNCONFIRMED`); ``mapped=False``: solve every entry alone.
+    ``helpers``: gives solvers built from ``solver``'s spec (the threads engine's, made when first
+    needed), which solve a share of those entries at once, in threads of their own (CasADi releases
+    the GIL inside its calls).
     """
     n = P.shape[0]
     x = np.empty((n, solver.opt.nx))
@@ -78,14 +85,36 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
             for i in todo:
                 status[i] = UNCONFIRMED
             todo = todo[:0]
+    out = (x, success, status, iterations, violation)
+    solvers = [solver, *helpers()] if helpers is not None and len(todo) > 1 else [solver]
+    if len(solvers) == 1:
+        _solve_alone(solver, P, X0, todo, native, out)
+    else:  # entry k goes to solver k mod m: the rejected entries' costs are spread alike
+        with ThreadPoolExecutor(len(solvers)) as pool:
+            for f in [pool.submit(_solve_alone, s, P, X0, todo[k::len(solvers)], native, out)
+                      for k, s in enumerate(solvers)]:
+                f.result()
+    if accept is not None and success.any():
+        rejected = success & ~np.asarray(accept(x, P), dtype=bool).ravel()
+        for i in np.flatnonzero(rejected):
+            status[i] = f"not accepted by {getattr(accept, '__name__', 'accept')}: {status[i]}"
+        success &= ~rejected
+    return ChunkResult(0, x, success, status, iterations, violation)
+
+
+def _solve_alone(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray,
+                 native: Optional[NativeBatch], out: tuple) -> None:
+    """Solve ``entries`` one by one through ``solver``'s own path, writing their rows of ``out``
+    (``x, success, status, iterations, violation``); the solver's seed and parameters stay as they were."""
+    x, success, status, iterations, violation = out
     raised = solver.error_on_fail
     solver.error_on_fail = False  # a failed entry is an answer of the batch, never an exception
     p_before, x0_before = solver._p.copy(), solver._x0.copy()  # the caller's seed and parameters stay
     # entries the map rejected (now, or in the first round) skip a generated loop, which rejected them already
-    retrying = native.retrying() if native is not None else contextlib.nullcontext()
+    retrying = native.retrying(solver) if native is not None else contextlib.nullcontext()
     try:
         with retrying:
-            for i in todo:
+            for i in entries:
                 solver._p[:] = P[i]
                 solver._x0[:] = X0[i]
                 x[i] = solver._solve_once()
@@ -98,12 +127,6 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
     finally:
         solver.error_on_fail = raised
         solver._p[:], solver._x0[:] = p_before, x0_before
-    if accept is not None and success.any():
-        rejected = success & ~np.asarray(accept(x, P), dtype=bool).ravel()
-        for i in np.flatnonzero(rejected):
-            status[i] = f"not accepted by {getattr(accept, '__name__', 'accept')}: {status[i]}"
-        success &= ~rejected
-    return ChunkResult(0, x, success, status, iterations, violation)
 
 
 def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray, round_: int,
@@ -125,7 +148,7 @@ def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarr
 
 def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
                 native: Optional[NativeBatch] = None, worker: str = "", built: bool = False,
-                accept: Accept = None) -> ChunkResult:
+                accept: Accept = None, helpers: Helpers = None) -> ChunkResult:
     """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
     of restarts for the failed ones; a restart's answer replaces the entry's when it solves.
 
@@ -134,7 +157,7 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
     from their own seed at the end (their answer and status then are exactly ``solve()``'s); a
     restart's rejected entries are just failed, as the next round restarts them.
     """
-    result = solve_entries(solver, P, X0, native, accept, alone=not multistart)
+    result = solve_entries(solver, P, X0, native, accept, alone=not multistart, helpers=helpers)
     restarts = 0
     for round_ in range(1, multistart + 1):
         failed = np.flatnonzero(~result.success)
@@ -152,7 +175,7 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
                 result.max_violation[i] = again.max_violation[j]
     unsolved = np.array([i for i, words in enumerate(result.status) if words == UNCONFIRMED], dtype=int)
     if unsolved.size:
-        final = solve_entries(solver, P[unsolved], X0[unsolved], native, accept, mapped=False)
+        final = solve_entries(solver, P[unsolved], X0[unsolved], native, accept, mapped=False, helpers=helpers)
         for j, i in enumerate(unsolved):
             result.x[i], result.success[i], result.status[i] = final.x[j], final.success[j], final.status[j]
             result.iterations[i], result.max_violation[i] = final.iterations[j], final.max_violation[j]

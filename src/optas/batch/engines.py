@@ -86,14 +86,35 @@ class Engine:
         return f"{type(self).__name__}(workers={self.workers})"
 
 
-def _solve_here(job: Job, native: Optional[NativeBatch]) -> List[ChunkResult]:
-    """Every chunk of ``job`` in this process, on the caller's solver (``native``: its batch function)."""
+def _solve_here(job: Job, native: Optional[NativeBatch], twins: Optional["_Twins"] = None) -> List[ChunkResult]:
+    """Every chunk of ``job`` in this process, on the caller's solver (``native``: its batch function;
+    ``twins``: solvers of the same spec for the entries solved alone, in threads)."""
     out = []
     for start, P, X0 in job.chunks:
-        out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
-                               accept=job.accept))
+        built = twins.built if twins is not None else 0
+        result = solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
+                             accept=job.accept, helpers=twins.get if twins is not None else None)
+        out.append(result._replace(built=twins is not None and twins.built > built))
         job.done(P.shape[0])
     return out
+
+
+class _Twins:
+    """``count`` solvers built from a solver's spec, kept on that solver (made on first use, again after
+    its next ``setup``): the threads engine solves the entries its map rejected on them and on the
+    solver itself at once."""
+
+    def __init__(self, solver: Any, count: int):
+        self.solver, self.count, self.built = solver, count, 0
+
+    def get(self) -> List[Any]:
+        kept = getattr(self.solver, "_batch_twins", None)
+        if kept is None or kept[0] is not self.solver._make_plugin or len(kept[1]) < self.count:
+            spec = self.solver.spec()
+            kept = (self.solver._make_plugin, [spec.build() for _ in range(self.count)])
+            self.solver._batch_twins = kept
+            self.built += self.count
+        return kept[1][:self.count]
 
 
 class Serial(Engine):
@@ -120,7 +141,10 @@ class Serial(Engine):
 class Threads(Engine):
     """CasADi's thread map over the native batch function, ``workers`` threads, in this process.
 
-    The native function of each solver is built once and kept (warm) by this engine.
+    The native function of each solver is built once and kept (warm) by this engine. The entries
+    the map rejects are solved alone (for the plugin's own words) on the solver and on
+    ``workers − 1`` twins built from its spec (once, kept on the solver; counted in the batch's
+    ``builds_per_worker``), in as many threads.
     """
 
     name = "threads"
@@ -137,7 +161,7 @@ class Threads(Engine):
         if native is None or not native.is_for(job.solver):
             native = NativeBatch(job.solver, self.workers)
             self._natives[key] = native
-        return _solve_here(job, native)
+        return _solve_here(job, native, _Twins(job.solver, self.workers - 1) if self.workers > 1 else None)
 
     def close(self) -> None:
         self._natives.clear()

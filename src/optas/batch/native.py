@@ -130,10 +130,11 @@ class NativeBatch:
         checks = kkt_checks(opt)(r["x"], p, lam_g, r["lam_x"])
         self._f = cs.Function("optas_batch_entry", [x0, p], [r["x"], *checks])
 
-    def retrying(self) -> ContextManager:
-        """Where the rejected entries of :meth:`solve` are solved again alone: with a generated loop, the
-        solver's own path after that loop (which rejected them already), else the solver's whole path."""
-        fast = self.solver._fast
+    def retrying(self, solver: Any = None) -> ContextManager:
+        """Where the rejected entries of :meth:`solve` are solved again alone, on ``solver`` (default: the
+        one this was built for, or a twin built from its spec): with a generated loop, the solver's own
+        path after that loop (which rejected them already), else the solver's whole path."""
+        fast = (solver if solver is not None else self.solver)._fast
         return fast.after_loop() if self._loop is not None and fast is not None else contextlib.nullcontext()
 
     def is_for(self, solver: Any) -> bool:
