@@ -164,6 +164,6 @@ def test_a_batch_of_real_time_iterations_gives_each_entrys_solve():
         solver.reset_parameters({"t": t})
         x = np.asarray(solver.solve()["x"]).ravel()
         assert batch.success[i] == solver.did_solve()
-        # not bitwise: sqpmethod's memory carries round-off from one call to the next (solve() alike)
+        # not bitwise: qpOASES (sqpmethod's default QP) warm-starts from its previous solve, solve() alike
         np.testing.assert_allclose(np.asarray(batch[i]["x"]).ravel(), x, rtol=0, atol=1e-12)
     assert batch.success.all()
