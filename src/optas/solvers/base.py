@@ -179,17 +179,21 @@ class Solver(abc.ABC):
         m, n = slot.shape
         if (dm_m, dm_n) != (m, n) and not (dm_m * dm_n == m * n and min(dm_m, dm_n) == 1 and min(m, n) == 1):
             return False
-        start = self._address_of(target) + 8 * slot.start
-        ctypes.memmove(start, address, 8 * slot.size)  # both column-major: one copy
+        base = self._address_of(target)
+        if base is None:
+            return False
+        ctypes.memmove(base + 8 * slot.start, address, 8 * slot.size)  # both column-major: one copy
         return True
 
-    def _address_of(self, target: np.ndarray) -> int:
-        """The data address of ``target``; of the solver's own seed and parameter buffers without asking
-        NumPy (``target.ctypes.data`` costs ~1.5 µs)."""
+    def _address_of(self, target: np.ndarray) -> Optional[int]:
+        """The data address of a contiguous float64 ``target`` (``None`` for any other); of the solver's
+        own seed and parameter buffers without asking NumPy (``target.ctypes.data`` costs ~1.5 µs)."""
         if target is self._p:
             return self._p_address
         if target is self._x0:
             return self._x0_address
+        if target.dtype != np.float64 or not target.flags.c_contiguous:
+            return None
         return int(target.ctypes.data)
 
     def _check_non_finite(self, slot: Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
