@@ -5,7 +5,9 @@ converge, its own words, its statistics, what it returned); the solver base
 then measures the returned point against the bounds and constraints and makes
 the :class:`SolveStatus` that :meth:`Solver.status`, :meth:`Solver.stats`,
 :meth:`Solver.did_solve` and :meth:`Solver.number_of_iterations` read. Solved
-means: the backend converged **and** the point holds its constraints.
+means: the backend converged **and** the point holds its constraints (a real-time
+iteration that took all its steps counts as the backend's answer, not as converged:
+:attr:`SolveStatus.converged` tells the two apart).
 """
 
 from __future__ import annotations
@@ -70,8 +72,9 @@ class SolveStatus:
     """The outcome of one ``solve()``. Read it with :attr:`Solver.status`.
 
     Attributes:
-        success: the backend converged and the returned point holds every bound and
-            constraint within the solver's ``feasibility_tol`` (:attr:`max_violation`).
+        success: the backend converged (or, with real-time iterations, took all its steps) and the
+            returned point holds every bound and constraint within the solver's ``feasibility_tol``
+            (:attr:`max_violation`).
         status: on success the backend's status text; on failure what failed, in words
             (``"infeasible bounds: pm/dy/x[0,0] fixed at 1.2 by fix_configuration ...``,
             ``"maximum iterations (backend: Maximum_Iterations_Exceeded)"``, ``"backend error: ..."``).
