@@ -72,6 +72,7 @@ nav:
       - Point-mass planner: generated/examples/point_mass_planner.md
       - Point-mass MPC: generated/examples/point_mass_mpc.md
       - MPC fed its measured state: generated/examples/measured_state_mpc.md
+      - Arm MPC, real-time iterations: generated/examples/arm_mpc.md
       - Pose-IK data set: generated/examples/ik_dataset.md
       - Mixed integer: generated/examples/mixed_integer.md
       - Pushing: generated/examples/pushing.md

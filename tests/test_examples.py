@@ -76,6 +76,18 @@ def test_measured_state_mpc(tmp_path):
     assert m["min_clearance_m"] > -1e-6  # the plant never entered the obstacle
 
 
+def test_arm_mpc(tmp_path):
+    m = _run("arm_mpc", tmp_path)
+    n = m["cycles"]
+    assert m["ipopt_solved"] == m["auto_solved"] == m["real_time_solved"] == n  # every cycle of all three
+    assert m["auto_converged"] == n and m["real_time_converged"] < n  # one step rarely converges
+    assert m["auto_max_from_ipopt_m"] < 1e-5  # converged SQP follows IPOPT's loop (the reference)
+    assert m["real_time_max_from_ipopt_m"] < 5e-3  # one step per cycle stays within mm of it
+    assert abs(m["real_time_mean_error_m"] - m["ipopt_mean_error_m"]) <= 0.1 * m["ipopt_mean_error_m"]
+    assert m["ipopt_min_clearance_m"] > -1e-6 and m["auto_min_clearance_m"] > -1e-6
+    assert m["real_time_min_clearance_m"] > -1e-3  # the obstacle violated by at most 1 mm
+
+
 def test_ik_dataset(tmp_path):
     import trac_ik  # noqa: F401  (the test extra installs pytracik: a missing one must fail, not skip)
     m = _run("ik_dataset", tmp_path, targets=150, engines=("serial", "threads"))

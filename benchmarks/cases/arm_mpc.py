@@ -5,7 +5,8 @@ measured state; Euler integration; position and velocity limits; cost: end-effec
 the target at every step (10× on the last) plus 1e-3‖dq‖²; the end effector keeps out of a sphere
 (radius 0.08 m) on the path at every step. Each cycle the previous plan, shifted by one step,
 seeds the solve, and the plant moves to the plan's q₁, dq₁. Timed per cycle: the two reset calls,
-solve() and reading the plan out as NumPy.
+solve() and reading the plan out as NumPy. The problem is that of ``optas demo arm_mpc``, written
+again here with the published API only, so that this script runs under either package.
 
     python benchmarks/cases/arm_mpc.py --solver ipopt --cycles 200 --json out.json
 """

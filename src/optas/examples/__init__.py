@@ -21,6 +21,7 @@ EXAMPLES: Dict[str, str] = {
     "point_mass_planner": "plan a point mass around an obstacle (a task model)",
     "point_mass_mpc": "closed-loop MPC: moving obstacle, changing goal, warm start",
     "measured_state_mpc": "MPC fed its measured state, velocity at and just past its limit: no failed cycle",
+    "arm_mpc": "arm MPC around an obstacle: IPOPT, converged SQP and one real-time SQP step per cycle",
     "ik_dataset": "pose-IK data set on every core: multi-start, throughput per engine beside TracIK",
     "mixed_integer": "mixed-integer planner around a box (bonmin, big-M)",
     "pushing": "non-prehensile pushing with complementarity constraints, then arm tracking",
