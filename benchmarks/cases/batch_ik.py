@@ -108,13 +108,28 @@ def main(argv=None) -> int:
     raw.solve(X0[:8], P[:8])  # first call builds the map
     # The raw map and the serial engine, interleaved three times (this machine's speed drifts by
     # 10 % from run to run): the medians are compared.
-    t_raws, t_serials = [], []
+    t_raws, t_serials, t_agains = [], [], []
+
+    def solve_rejected_alone(rejected):
+        # what the engines add to the raw map: each entry it rejects solved again through solve()'s own
+        # path after the generated loop (for the plugin's words and verdict)
+        with raw.retrying():
+            for i in rejected:
+                solver._p[:], solver._x0[:] = P[i], X0[i]
+                solver._solve_once()
+
     for _ in range(3):
         (confirmed, _, _), t = timed(lambda: raw.solve(X0, P))
         t_raws.append(t)
+        rejected = np.flatnonzero(~confirmed)
+        _, t = timed(functools.partial(solve_rejected_alone, rejected))
+        t_agains.append(t)
         serial, t = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
         t_serials.append(t)
     t_raw, t_serial = float(np.median(t_raws)), float(np.median(t_serials))
+    t_same = t_raw + float(np.median(t_agains))
+    report["serial_vs_raw_plus_rejected"] = t_same / t_serial
+    report["rejected_by_raw_map"] = int((~confirmed).sum())
     rows.append(("raw native map (one serial call)", n / t_raw, confirmed.mean(), "—"))
     rows.append(("serial engine", n / t_serial, serial.solved_fraction, serial.stats["builds_per_worker"]))
     report["raw_native_per_s"] = n / t_raw
@@ -128,7 +143,9 @@ def main(argv=None) -> int:
                          "retries": r.stats["retries"], "chunks": r.stats["chunks"]}
         return r, n / t
 
-    print(f"serial engine at {100 * report['serial_vs_raw']:.1f} % of the raw native map's speed", file=sys.stderr)
+    print(f"serial engine at {100 * report['serial_vs_raw']:.1f} % of the raw native map's speed; "
+          f"{100 * report['serial_vs_raw_plus_rejected']:.1f} % of the same work done by hand (the raw map, then "
+          f"its {report['rejected_by_raw_map']} rejected entries solved alone)", file=sys.stderr)
     chunks = (64, 256) if args.quick else (16, 64, 256, 1024)
     for chunk in chunks:
         with optas.batch.Threads(2) as th:
