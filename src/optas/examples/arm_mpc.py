@@ -118,24 +118,26 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     urdf, ee = C.kuka_lwr()
     robot = optas.RobotModel(urdf_filename=urdf, time_derivs=[0, 1])
     opt = build_problem(robot, ee)
-    controllers = {
-        "IPOPT": optas.CasADiSolver(opt).setup("ipopt", C.ipopt_quiet()),
-        'setup("auto")': optas.CasADiSolver(opt).setup("auto"),
-        'setup("auto", real_time_iterations=1)': optas.CasADiSolver(opt).setup("auto", real_time_iterations=1),
-    }
+    controllers = (  # (metrics key, label, solver)
+        ("ipopt", "IPOPT", optas.CasADiSolver(opt).setup("ipopt", C.ipopt_quiet())),
+        ("auto", 'setup("auto")', optas.CasADiSolver(opt).setup("auto")),
+        ("real_time", 'setup("auto", real_time_iterations=1)',
+         optas.CasADiSolver(opt).setup("auto", real_time_iterations=1)),
+    )
     results: Dict[str, LoopResult] = {}
-    for label, solver in controllers.items():
-        closed_loop(solver, robot, ee, 5)  # warm: first calls load libraries
-        results[label] = closed_loop(solver, robot, ee, cycles)
-        print(f"[{NAME}] {label}: median {np.median(results[label].cycle_ms):.2f} ms", file=sys.stderr)
+    for key, label, solver in controllers:
+        closed_loop(solver, robot, ee, 5)  # warm: the first calls load libraries
+        results[key] = closed_loop(solver, robot, ee, cycles)
+        print(f"[{NAME}] {label}: median {np.median(results[key].cycle_ms):.2f} ms", file=sys.stderr)
     plt = C.pyplot(gui)
     fig, ax = plt.subplots(1, 4, figsize=(19, 4))
     t = DT * np.arange(1, cycles + 1)
-    reference = results["IPOPT"].position_m
-    for label, r in results.items():
+    reference = results["ipopt"].position_m
+    for key, label, _ in controllers:
+        r = results[key]
         ax[0].plot(t, 1e3 * r.error_m, lw=1, label=label)
         ax[1].plot(t, 1e3 * r.clearance_m, lw=1, label=label)
-        if label != "IPOPT":
+        if key != "ipopt":
             ax[2].semilogy(t, 1e3 * np.linalg.norm(r.position_m - reference, axis=1) + 1e-9, lw=1, label=label)
         ax[3].semilogy(t, r.cycle_ms, ".", ms=3, label=f"{label}: median {np.median(r.cycle_ms):.2f} ms")
     ax[0].set(xlabel="t [s]", ylabel="mm", title="end effector to target")
@@ -147,9 +149,7 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         a.legend(fontsize=7)
     files = [C.save(fig, C.output_dir(NAME, out) / "arm_mpc.png", gui)]
     metrics: dict = {"cycles": cycles}
-    for label, r in results.items():
-        key = label.replace('setup("auto", real_time_iterations=1)', "real_time").replace('setup("auto")', "auto")
-        key = key.lower()
+    for key, r in results.items():
         metrics[f"{key}_median_ms"] = float(np.median(r.cycle_ms))
         metrics[f"{key}_p99_ms"] = float(np.percentile(r.cycle_ms, 99))
         metrics[f"{key}_solved"] = int(r.solved.sum())
