@@ -156,13 +156,10 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
     from the ``DM``'s memory, which a control loop that passes DM seeds and parameters pays for
     every one.
     """
-    if not fast_path_works():
+    head = dense_head(dm)
+    if head is None:
         return None
-    # one read of the node pointer and the nonzeros' begin and end (each ctypes read costs ~0.5 µs)
-    node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)
-    m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)
-    if end - begin != 8 * m * n:  # sparse: its nonzeros are not every entry
-        return None
+    m, n, begin = head
     if not m * n:
         return np.zeros((m, n))
     out: np.ndarray = np.array(_doubles(m * n).from_address(begin)).reshape((n, m)).T  # column-major
@@ -175,10 +172,13 @@ _HEAD = ctypes.c_uint64 * 3
 def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
     """``(size1, size2, address of the nonzeros)`` of a dense ``dm``, for a caller that copies its
     values straight into a buffer of its own (``ctypes.memmove``, column-major); ``None`` for a
-    sparse ``DM`` or where :func:`fast_path_works` found another layout."""
+    sparse ``DM`` (its nonzeros are not every entry) or where :func:`fast_path_works` found another
+    layout."""
     if not fast_path_works():
         return None
-    node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)[:]  # a slice unpacks faster than the array
+    # one read of the node pointer and the nonzeros' begin and end (each ctypes read costs ~0.5 µs;
+    # a slice unpacks faster than the array)
+    node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)[:]
     m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
     return (m, n, begin) if end - begin == 8 * m * n else None
 
