@@ -62,6 +62,22 @@ def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
     assert dense_values(cs.DM(2, 2)) is None
 
 
+def test_remembered_shapes_stay_right_when_patterns_come_and_go():
+    """The shape of a sparsity is remembered by its node's address; the node is kept alive, so a
+    freed pattern's memory never answers for another one, and past the memo's size shapes are read."""
+    rng = np.random.default_rng(1)
+    shapes = [(m, n) for m in range(1, 25) for n in range(1, 16)]  # more patterns than the memo holds
+    assert len(shapes) > _dm._MAX_SHAPES
+    for round_ in range(2):
+        for shape in shapes[round_::2] + shapes:
+            value = cs.DM(rng.standard_normal(shape))
+            head = _dm.dense_head(value)
+            assert head is not None and head[:2] == value.shape  # CasADi's own shape is the reference
+            np.testing.assert_array_equal(_dm.dense_values(value), value.full())
+            del value  # its pattern may now be freed, unless it is remembered
+    assert _dm.dense_head(cs.DM(rng.standard_normal((3, 2))).T)[:2] == (2, 3)
+
+
 def test_solve_results_convert_to_numpy_from_their_own_memory():
     import pickle
 

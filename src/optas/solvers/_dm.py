@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-from typing import Any, Optional, Tuple, cast
+from typing import Any, Dict, List, Optional, Tuple, cast
 
 import casadi as cs
 import numpy as np
@@ -167,6 +167,11 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
 
 
 _HEAD = ctypes.c_uint64 * 3
+#: shape of each sparsity node seen by :func:`dense_head`; the node is kept alive by the ``Sparsity``
+#: beside it, so its address cannot be reused by another pattern while it is a key here
+_SHAPES: Dict[int, Tuple[int, int]] = {}
+_KEPT: List[cs.Sparsity] = []
+_MAX_SHAPES = 256
 
 
 def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
@@ -174,12 +179,19 @@ def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
     values straight into a buffer of its own (``ctypes.memmove``, column-major); ``None`` for a
     sparse ``DM`` (its nonzeros are not every entry) or where :func:`fast_path_works` found another
     layout."""
-    if not fast_path_works():
+    if not _SHAPES and not fast_path_works():  # a shape is remembered only once the layout checked out
         return None
-    # one read of the node pointer and the nonzeros' begin and end (each ctypes read costs ~0.5 µs;
-    # a slice unpacks faster than the array)
+    # one read of the node pointer and the nonzeros' begin and end (each ctypes read costs ~0.3 µs;
+    # a slice unpacks faster than the array); CasADi shares one node among equal patterns, so the
+    # shape is almost always a dictionary hit
     node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)[:]
-    m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
+    shape = _SHAPES.get(node)
+    if shape is None:
+        shape = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
+        if len(_SHAPES) < _MAX_SHAPES:
+            _KEPT.append(dm.sparsity())
+            _SHAPES[node] = shape = (shape[0], shape[1])
+    m, n = shape
     return (m, n, begin) if end - begin == 8 * m * n else None
 
 

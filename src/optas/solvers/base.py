@@ -149,10 +149,12 @@ class Solver(abc.ABC):
 
     def _write(self, target: np.ndarray, slot: Slot, key: str, value) -> None:
         """Write one label's value into its slot of ``target`` (checked for finite values by the caller)."""
-        if type(value) is not np.ndarray and slot.rows is None and isinstance(value, cs.DM) \
-                and self._write_dm(target, slot, value):
+        if type(value) is np.ndarray and value.dtype == np.float64:
+            a = value
+        elif isinstance(value, cs.DM) and slot.rows is None and self._write_dm(target, slot, value):
             return
-        a = value if type(value) is np.ndarray and value.dtype == np.float64 else _to_array(value, key)
+        else:
+            a = _to_array(value, key)
         m, n = slot.shape
         if slot.rows is not None and a.ndim == 2 and a.shape[0] == slot.full_rows and a.shape[1] == n:
             a = a[slot.rows, :]
@@ -169,29 +171,30 @@ class Solver(abc.ABC):
 
     def _write_dm(self, target: np.ndarray, slot: Slot, value: cs.DM) -> bool:
         """Copy a dense ``DM`` of the slot's shape (or a vector of its size, for a vector slot) straight
-        from its memory into ``target``: a control loop that passes DMs pays ~3 µs each, against ~8 µs
-        through a NumPy array. False (nothing written) when it is not such a ``DM``: the caller then
-        converts it, and refuses a wrong shape in words."""
+        from its memory into ``target``: about 1.5 µs per ``DM``, against ~8 µs through a NumPy array.
+        False (nothing written) when it is not such a ``DM``: the caller then converts it, and refuses
+        a wrong shape in words."""
         head = dense_head(value)
         if head is None:
             return False
         dm_m, dm_n, address = head
         m, n = slot.shape
-        if (dm_m, dm_n) != (m, n) and not (dm_m * dm_n == m * n and min(dm_m, dm_n) == 1 and min(m, n) == 1):
+        if (dm_m != m or dm_n != n) and not (dm_m * dm_n == m * n and (dm_m == 1 or dm_n == 1)
+                                             and (m == 1 or n == 1)):
             return False
-        base = self._address_of(target)
-        if base is None:
-            return False
-        ctypes.memmove(base + 8 * slot.start, address, 8 * slot.size)  # both column-major: one copy
+        if target is self._p:
+            base: Optional[int] = self._p_address
+        elif target is self._x0:
+            base = self._x0_address
+        else:
+            base = self._address_of(target)
+            if base is None:
+                return False
+        ctypes.memmove(base + 8 * slot.start, address, 8 * m * n)  # both column-major: one copy
         return True
 
     def _address_of(self, target: np.ndarray) -> Optional[int]:
-        """The data address of a contiguous float64 ``target`` (``None`` for any other); of the solver's
-        own seed and parameter buffers without asking NumPy (``target.ctypes.data`` costs ~1.5 µs)."""
-        if target is self._p:
-            return self._p_address
-        if target is self._x0:
-            return self._x0_address
+        """The data address of a contiguous float64 ``target`` (``None`` for any other)."""
         if target.dtype != np.float64 or not target.flags.c_contiguous:
             return None
         return int(target.ctypes.data)
