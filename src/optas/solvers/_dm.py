@@ -187,11 +187,12 @@ def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
     node, begin, end = _HEAD.from_address(int(dm.this) + _NODE)[:]
     shape = _SHAPES.get(node)
     if shape is None:
-        shape = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
+        m, n = _PAIR.from_address(_U64.from_address(node + _PATTERN).value)[:]
         if len(_SHAPES) < _MAX_SHAPES:
             _KEPT.append(dm.sparsity())
-            _SHAPES[node] = shape = (shape[0], shape[1])
-    m, n = shape
+            _SHAPES[node] = (m, n)
+    else:
+        m, n = shape
     return (m, n, begin) if end - begin == 8 * m * n else None
 
 

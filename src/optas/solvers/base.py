@@ -183,13 +183,14 @@ class Solver(abc.ABC):
                                              and (m == 1 or n == 1)):
             return False
         if target is self._p:
-            base: Optional[int] = self._p_address
+            base = self._p_address
         elif target is self._x0:
             base = self._x0_address
         else:
-            base = self._address_of(target)
-            if base is None:
+            address_of = self._address_of(target)
+            if address_of is None:
                 return False
+            base = address_of
         ctypes.memmove(base + 8 * slot.start, address, 8 * m * n)  # both column-major: one copy
         return True
 
