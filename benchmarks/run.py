@@ -133,6 +133,9 @@ def plan(args) -> list[dict]:
         for T in Ts + ([] if quick or args.T else [800]):
             jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", str(T)]))
+        if 200 in Ts:  # fatrop on the problem in step order (optas.stages): a route, beside the targets
+            jobs.append(dict(group="long_horizon", key="lh_fatrop_T200", impl="ours", script="long_horizon.py",
+                             argv=["--solver", "fatrop", "--T", "200"]))
         if not quick and 200 in Ts:
             jobs.append(dict(group="long_horizon", key="lh_ipopt-compiled_T200", impl="ours",
                              script="long_horizon.py", argv=["--solver", "ipopt-compiled", "--T", "200"],
@@ -324,6 +327,12 @@ def long_horizon_targets() -> list[list[str]]:
             same = rel <= 0.01 and ours["did_solve"]
             rows.append(["long horizon T=200 auto: the same optimum (cost within 1 %)",
                          f"{ours['cost']:.5g} / {pub['cost']:.5g}", "yes" if same else "NO"])
+    fat = load("ours", "lh_fatrop_T200")
+    if ok(pub) and ok(fat):
+        r_solve = phase(pub, "solve") / phase(fat, "solve")
+        rel = abs(fat["cost"] - pub["cost"]) / max(abs(pub["cost"]), 1e-12)
+        rows.append(["(route) long horizon T=200 fatrop in step order: solve vs the published IPOPT, same optimum",
+                     f"{r_solve:.1f}x, cost {fat['cost']:.5g}", "yes" if rel <= 0.01 and fat["did_solve"] else "NO"])
     fast: list = []
     for T in (50, 100, 200, 400, 800):
         d = load("ours", f"lh_fast_T{T}")
@@ -712,6 +721,10 @@ def main(argv=None) -> int:
     jobs = plan(args)
     if not args.report_only:
         pythons = {"ours": ours_python()}
+        # Imports from bytecode for both packages: pip compiled the published one at install time,
+        # while the editable source tree is compiled on import unless cached (never, under
+        # PYTHONDONTWRITEBYTECODE), which would put ~50 ms of compiling into our build and setup.
+        subprocess.run([pythons["ours"], "-m", "compileall", "-q", str(ROOT / "src" / "optas")], check=False)
         ensure_tracik(pythons["ours"])
         pythons["tracik"] = pythons["ours"]
         if not args.no_published:

@@ -111,6 +111,12 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
         except TypeError as e:  # the published package has no fast path
             raise NotAvailable(f"setup(..., fast=True, compile=True) not accepted: {e}") from e
         return solver, "CasADiSolver ipopt, fast path, compiled"
+    if name == "fatrop":  # the problem in step order for fatrop's Riccati recursion (optas.stages)
+        try:
+            solver = optas.CasADiSolver(opt).setup("fatrop", fast=True)
+        except TypeError as e:  # the published package has no fast path
+            raise NotAvailable(f"setup('fatrop', fast=True) not accepted: {e}") from e
+        return solver, f"CasADiSolver fatrop, fast path, steps: {getattr(solver, 'stage_structure', '?')}"
     if name == "fast" and fast_config() is None:
         name = "auto"
     if name in ("auto", "auto-rti"):

@@ -116,7 +116,8 @@ def main(argv=None):
     p.add_argument("--dt", type=float, default=0.1)
     p.add_argument("--w-dq", type=float, default=1e-3)
     p.add_argument("--max-iter", type=int, default=500)
-    p.add_argument("--solver", default="ipopt", choices=["ipopt", "slsqp", "sqpmethod", "fast", "ipopt-compiled"])
+    p.add_argument("--solver", default="ipopt",
+                   choices=["ipopt", "slsqp", "sqpmethod", "fast", "ipopt-compiled", "fatrop"])
     args = p.parse_args(argv)
     return C.run_case(f"long_horizon/{args.solver}/T{args.T}", args, body)
 

@@ -29,7 +29,7 @@ The published package's four constraint containers (``lin_eq_constraints``,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Tuple, Type, TypeVar, cast
+from typing import TYPE_CHECKING, Callable, Dict, List, Optional, Tuple, Type, TypeVar, cast
 
 import casadi as cs
 import numpy as np
@@ -37,6 +37,9 @@ import numpy as np
 from .bounds import BoundConflict, StandardBounds, entry_namer
 from .layout import Layout
 from .sx_container import SXContainer
+
+if TYPE_CHECKING:  # imported where used: the stage analysis is needed by one plugin only
+    from .stages import StageLayout
 
 _T = TypeVar("_T")
 
@@ -368,6 +371,23 @@ class Optimization:
             return cs.Function("hess_lag", [self.x, self.p, sigma, lam], [H],
                                ["x", "p", "sigma", "lam"], ["hess_lag"])
         return self._cached("hess_lag", make)
+
+    def stage_layout(self) -> "StageLayout":
+        """Variables and rows in time-step order, for an optimal-control solver (:mod:`optas.stages`).
+
+        Raises :class:`optas.stages.NotStaged` with the reason when the problem has no such layout.
+        """
+        from .stages import NotStaged, stage_layout
+
+        def make() -> object:
+            try:
+                return stage_layout(self)
+            except NotStaged as e:
+                return e
+        found = self._cached("stage_layout", make)
+        if isinstance(found, NotStaged):
+            raise found
+        return cast("StageLayout", found)
 
     def nlp_derivatives(self) -> NLPDerivatives:
         """The gradient of ``f``, the sparse Jacobian of ``g`` and the sparse Hessian of the Lagrangian."""

@@ -50,7 +50,9 @@ TIGHT: Dict[str, dict] = {
 #: options a plugin needs to run on this CasADi build (see the project's environment notes)
 RUNNABLE: Dict[str, dict] = {
     "blocksqp": {"linsol": "ldl"},  # its default linear solver (MA27) is not shipped
-    "fatrop": {"structure_detection": "none"},  # 'auto' needs an optimal-control layout
+    # without a step order of its own ('auto' needs CasADi's Opti layout); CasADiSolver passes the
+    # problem's step order as 'manual' where it has one (optas.stages)
+    "fatrop": {"structure_detection": "none"},
     # The eigen-* convexifications give up after max_iter_eig Jacobi iterations (CasADi: 50), and the
     # solver then stops without a status: 20 of 100 arm-MPC cycles (14×14 stage blocks) at 50, none
     # at 1000. The cost is per iteration actually taken.
@@ -68,6 +70,8 @@ STATUS_NAMES: Dict[str, Dict[int, str]] = {
     "daqp": {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cycling detected",
              -3: "unbounded", -4: "iteration limit reached", -5: "nonconvex problem",
              -6: "initial working set overdetermined"},
+    # fatrop reports 0 on success and 1 on every failure seen here (iteration limit, infeasible rows)
+    "fatrop": {0: "success", 1: "not solved"},
 }
 
 
@@ -77,9 +81,12 @@ NO_ITERATE_WHEN_INFEASIBLE = ("osqp",)
 
 
 def named_status(plugin: str, stats: Mapping) -> Mapping:
-    """``stats`` with a numeric ``return_status`` replaced by its meaning (``daqp``: -1 → "primal infeasible")."""
+    """``stats`` with a numeric ``return_status`` (or a number as text) replaced by its meaning
+    (``daqp``: -1 → "primal infeasible")."""
     names = STATUS_NAMES.get(plugin)
     code = stats.get("return_status")
+    if isinstance(code, str) and code.lstrip("-").isdigit():  # fatrop's: a number as text
+        code = int(code)
     if names is not None and isinstance(code, (int, float)) and int(code) in names:
         stats = dict(stats, return_status=f"{names[int(code)]} ({int(code)})")
     return stats

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..exceptions import ProblemTypeError, SolverNotAvailableError, UnknownSolverError
 from ..optimization import MixedIntegerNonlinearCostNonlinearConstrained
+from ..stages import NotStaged, StageLayout
 from .base import Solver
 from .casadi_options import (
     NO_ITERATE_WHEN_INFEASIBLE,
@@ -18,8 +19,12 @@ from .casadi_options import (
     plugin_stats,
 )
 from .fast_path import _message
+from .staged import StepOrder, StepOrderedCall, reordered_nlp
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category
 
+#: NLP plugins handed the problem in step order when it has an optimal-control layout
+#: (:mod:`optas.stages`), unless the caller sets ``structure_detection`` itself
+STAGED_PLUGINS = ("fatrop",)
 NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
                "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
 QP_PLUGINS = ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "gurobi", "cplex", "hpipm",
@@ -125,6 +130,9 @@ class CasADiSolver(Solver):
                 ordinary solve. 0 (default): solve to convergence.
         """
         self.picked = None
+        self._step_order: Optional[StepOrder] = None
+        #: how the plugin sees the steps of a trajectory (fatrop): the layout used, or why there is none
+        self.stage_structure = ""
         user_options = dict(solver_options or {})
         if solver_name == "auto":
             from .auto import choose
@@ -154,7 +162,8 @@ class CasADiSolver(Solver):
         if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
             self._setup_qp(solver_name, options, is_mi)
         elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
-            self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast))
+            self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast),
+                            staged=solver_name in STAGED_PLUGINS and "structure_detection" not in user)
         else:
             plugins = available_plugins()
             raise UnknownSolverError(
@@ -169,9 +178,11 @@ class CasADiSolver(Solver):
 
             self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile),
                                   plugin_name=solver_name, feasibility_tol=self.feasibility_tol,
+                                  step_order=self._step_order,
                                   # a generated loop's answers are KKT-checked: real-time steps never pass
                                   make_sx_plugin=(self._make_sx_plugin if self._kind == "nlp"
-                                                  and not self.real_time_iterations else None))
+                                                  and not self.real_time_iterations
+                                                  and self._step_order is None else None))
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
         else:
@@ -179,6 +190,8 @@ class CasADiSolver(Solver):
             # exception then carries no statistics of the solve.
             with native_stdout_silenced():
                 self._solver = self._make_plugin(dict(self._options, error_on_fail=False))
+            if self._step_order is not None:
+                self._solver = StepOrderedCall(self._solver, self._step_order)
         self.num_backend_builds += 1
         self._finish_setup(measures_violation=self._fast is None)
         return self
@@ -190,6 +203,7 @@ class CasADiSolver(Solver):
                if self._fast is not None else "")
         k = self.real_time_iterations
         how += f", real-time iterations: {k} SQP step{'s' if k > 1 else ''} per solve" if k else ""
+        how += f", steps: {self.stage_structure}" if self.stage_structure else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
 
@@ -198,7 +212,8 @@ class CasADiSolver(Solver):
             hint = _INSTALL_HINTS.get(name, "it is not part of this CasADi build")
             raise SolverNotAvailableError(f"CasADi plugin {name!r} is not installed here: {hint}")
 
-    def _setup_nlp(self, name: str, options: dict, is_mi: bool, compile: bool = False) -> None:
+    def _setup_nlp(self, name: str, options: dict, is_mi: bool, compile: bool = False,
+                   staged: bool = False) -> None:
         self._require("nlp", name)
         if is_mi:
             if name not in MIXED_INTEGER_NLP:
@@ -211,20 +226,39 @@ class CasADiSolver(Solver):
         options.setdefault("calc_lam_p", False)
         options.setdefault("print_time", False)  # every nlpsol prints a timing table per solve by default
         nlp = {"x": self.opt.x, "p": self.opt.p, "f": self.opt.cost, "g": self.opt.g}
+        layout = self._stage_layout(name, options) if staged else None
+        if layout is not None:
+            nlp = reordered_nlp(nlp, layout)
         sx_nlp = dict(nlp)
-        # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
-        self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
         if compile:
             from ..codegen import compiled_nlp
 
             # Cost, constraints and their first and second derivatives as one cached C library.
-            compiled = compiled_nlp(self.opt.x, self.opt.p, self.opt.cost, self.opt.g, name, options)
+            compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options)
             if compiled is not None:
                 nlp = compiled.nlp
                 options.update(compiled.options)
         self._kind = "nlp"
         self._options = options
+
+        self._step_order = StepOrder(layout) if layout is not None else None
         self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
+        # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
+        self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
+
+    def _stage_layout(self, name: str, options: dict) -> Optional[StageLayout]:
+        """The problem in step order for ``name`` (fatrop), its structure options set; ``None`` (and
+        :attr:`stage_structure` says why) when the problem has no optimal-control layout."""
+        try:
+            layout = self.opt.stage_layout()
+        except NotStaged as e:
+            self.stage_structure = f"none ({e})"
+            return None
+        options.update(structure_detection="manual", nx=list(layout.nx), nu=list(layout.nu), ng=list(layout.ng),
+                       N=layout.N, equality=[bool(e) for e in self.opt.is_equality_row[layout.g_order]])
+        self.stage_structure = (f"{layout.N + 1} steps of {max(layout.nx)} states and {max(layout.nu)} controls, "
+                                "in step order")
+        return layout
 
     def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
         self._require("qp", name)

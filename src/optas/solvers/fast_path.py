@@ -32,6 +32,7 @@ from ..codegen import DEFAULT_FLAGS, compile_function, find_compiler, plugin_bui
 from ..optimization import Optimization, violation_measure
 from ._numeric import BufferedFunction
 from .casadi_options import native_stdout_silenced
+from .staged import StepOrder
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
 from .whole_loop import GeneratedLoop, KKTTest, generated_nlp_loop, lock_for
 
@@ -57,8 +58,10 @@ class FastCall:
 
     def __init__(self, opt: Optimization, kind: str, make_plugin: Callable[[dict], cs.Function], options: dict,
                  compile: bool = False, plugin_name: str = "",
-                 make_sx_plugin: Optional[Callable[[dict], cs.Function]] = None, feasibility_tol: float = 1e-6):
+                 make_sx_plugin: Optional[Callable[[dict], cs.Function]] = None, feasibility_tol: float = 1e-6,
+                 step_order: Optional[StepOrder] = None):
         self.kind = kind
+        self.order = step_order
         options = dict(options)
         options["error_on_fail"] = True
         with native_stdout_silenced():
@@ -100,11 +103,12 @@ class FastCall:
 
     # ------------------------------------------------------------------ building
 
-    @staticmethod
-    def _data_function(opt: Optimization, kind: str) -> cs.Function:
+    def _data_function(self, opt: Optimization, kind: str) -> cs.Function:
         """``p →`` every numeric input of the plugin but the seeds (see :data:`_DATA_NAMES`)."""
         p = cs.SX.sym("p", opt.np)
         lbx, ubx, lbg, ubg = opt.bounds_function()(p)
+        if self.order is not None:  # the plugin's own order: the check's measure is the same in any order
+            lbx, ubx, lbg, ubg = self.order.sx_bounds(lbx, ubx, lbg, ubg)
         if kind == "qp":
             H, h, A, lba, uba = opt.qp_function(bounds_as_rows=False)(p)
             b = opt.b(p) if opt.nlin else cs.SX(0, 1)
@@ -128,7 +132,11 @@ class FastCall:
             violation = violation_measure(cs.vertcat(x, rows), cs.vertcat(lbx, lbg + b), cs.vertcat(ubx, ubg + b))
             return cs.Function("optas_fast_check", [x, a, lbx, ubx, lbg, ubg, b], [violation])
         rows = cs.SX.sym("g", self.n_lam_g)
-        violation = violation_measure(cs.vertcat(x, rows), cs.vertcat(lbx, lbg), cs.vertcat(ubx, ubg))
+        measured = (rows, lbg, ubg)
+        if self.order is not None:  # the problem's own rows: its measure is the same in any order, not any scale
+            measured = self.order.sx_unscaled(rows, lbg, ubg)
+        violation = violation_measure(cs.vertcat(x, measured[0]), cs.vertcat(lbx, measured[1]),
+                                      cs.vertcat(ubx, measured[2]))
         return cs.Function("optas_fast_check", [x, rows, lbx, ubx, lbg, ubg], [violation])
 
     def _graph(self, opt: Optimization, data: cs.Function, check: cs.Function) -> cs.Function:
@@ -193,9 +201,13 @@ class FastCall:
 
     def _call_chain(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> FastResult:
         self._p[:] = p
-        self._x0[:] = x0
-        self._lam_x0[:] = lam_x0
-        self._lam_g0[:] = lam_g0
+        order = self.order
+        if order is None:
+            self._x0[:] = x0
+            self._lam_x0[:] = lam_x0
+            self._lam_g0[:] = lam_g0
+        else:
+            self._x0[:], self._lam_x0[:], self._lam_g0[:] = order.x(x0), order.x(lam_x0), order.row_duals(lam_g0)
         try:
             code = self._data.run()
             what = f"return code {code}"
@@ -211,12 +223,18 @@ class FastCall:
                 return self._error(x0, lam_x0, lam_g0, _message(e))
             # statistics as a reader: CasADi may be unable to build them (see casadi_options.plugin_stats)
             report = BackendReport(False, None, solver.stats, LAST_ITERATE, max_violation=self._violation())
-            return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), report
+            return (*self._answer(), report)
         if code != 0:
             return self._error(x0, lam_x0, lam_g0, f"the plugin returned code {code}")
         # The plugin's statistics cost more than this whole solve to read: read them when asked.
         report = BackendReport(True, None, solver.stats, SOLUTION, max_violation=self._violation())
-        return self._x.copy(), self._lam_x.copy(), self._lam_g.copy(), report
+        return (*self._answer(), report)
+
+    def _answer(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x, lam_x, lam_g)`` of the plugin's last call, as new arrays in the problem's order."""
+        if self.order is None:
+            return self._x.copy(), self._lam_x.copy(), self._lam_g.copy()
+        return self.order.x_back(self._x), self.order.x_back(self._lam_x), self.order.row_duals_back(self._lam_g)
 
     def _violation(self) -> float:
         return float(self._check.outputs[0][0]) if self._check.run() == 0 else float("inf")
