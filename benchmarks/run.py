@@ -26,6 +26,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -139,7 +140,7 @@ def plan(args) -> list[dict]:
         if not quick and 200 in Ts:
             jobs.append(dict(group="long_horizon", key="lh_ipopt-compiled_T200", impl="ours",
                              script="long_horizon.py", argv=["--solver", "ipopt-compiled", "--T", "200"],
-                             timeout=COMPILE_BUDGET_S * 6))
+                             timeout=COMPILE_BUDGET_S * 6, cold_compile=True))
     if "mpc" in only:
         for s in MPC_SOLVERS:
             for impl in impls:
@@ -180,8 +181,13 @@ def run_jobs(jobs, pythons, args) -> None:
         limit = job.get("timeout", args.timeout)
         # its own process group: a timeout kills the case and its children (gcc), which would otherwise
         # keep a core busy under every later case
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
-                                start_new_session=True)
+        job_env = env
+        cold = None
+        if job.get("cold_compile"):  # a compile budget is measured from an empty cache, never a warm one
+            cold = tempfile.TemporaryDirectory(prefix="optas_cold_cache_")
+            job_env = dict(env, OPTAS_CACHE_DIR=cold.name)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=job_env,
+                                cwd=ROOT, start_new_session=True)
         try:
             _, err = proc.communicate(timeout=limit)
             code = proc.returncode
@@ -191,6 +197,8 @@ def run_jobs(jobs, pythons, args) -> None:
             code, err = "timeout", f"timed out after {limit} s"
             out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
         dt = time.perf_counter() - t0
+        if cold is not None:
+            cold.cleanup()
         status = "?"
         if out.exists():
             d = json.loads(out.read_text())
@@ -355,8 +363,13 @@ def long_horizon_targets() -> list[list[str]]:
         if ok(comp):
             t = phase(comp, "setup")
             good = t <= COMPILE_BUDGET_S and comp["did_solve"]
-            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s and converges",
-                         f"{t:.1f} s, {'solved' if comp['did_solve'] else 'not solved'}", "yes" if good else "NO"])
+            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s (empty cache) "
+                         "and converges", f"{t:.1f} s, {'solved' if comp['did_solve'] else 'not solved'}",
+                         "yes" if good else "NO"])
+            if ok(pub):
+                rows.append(["(route) long horizon T=200 compile=True (mapped step functions): solve vs the "
+                             "published IPOPT", f"{phase(pub, 'solve') / phase(comp, 'solve'):.1f}x, cost "
+                             f"{comp['cost']:.5g}", "—"])
         else:
             rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s and converges",
                          str(comp.get("reason", comp.get("status")))[:40], "NO"])

@@ -232,8 +232,23 @@ def _plugin_derivatives(plugin: Optional[str], nlp: dict, plugin_options: dict) 
 
 
 def _renamed(f: cs.Function, name: str) -> cs.Function:
-    args = f.sx_in()
+    args = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
     return cs.Function(name, args, f.call(args), f.name_in(), f.name_out())
+
+
+#: characters of generated C per SX instruction, about (the fig-8 and arm-MPC functions here)
+_CHARS_PER_INSTRUCTION = 40
+
+
+def _instructions(functions: Sequence[cs.Function]) -> int:
+    """The SX instructions ``functions`` amount to. An MX function counts its nodes only (a map over
+    200 steps is one), so its size is read from its generated C instead."""
+    if all(f.is_a("SXFunction") for f in functions):
+        return sum(f.n_instructions() for f in functions)
+    cg = cs.CodeGenerator("optas_size_probe", {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    return len(cg.dump()) // _CHARS_PER_INSTRUCTION
 
 
 def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] = None,
@@ -250,13 +265,22 @@ def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] =
     sx_nlp = {"x": x, "p": p, "f": f, "g": g}
     derivatives = _plugin_derivatives(plugin, sx_nlp, plugin_options)
     probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
-    flags = nlp_flags(probe.n_instructions() + sum(fn.n_instructions() for fn in derivatives.values()))
-    key = function_hash(probe, flags, [t for o in sorted(derivatives) for t in (o, derivatives[o].serialize())])
+    flags = nlp_flags(_instructions([probe, *derivatives.values()]))
+    # what the library holds besides F differs for mapped step functions (below): part of the key
+    layout_tag = ["mapped steps: F, adj1, derivatives"] if isinstance(x, cs.MX) and derivatives else []
+    key = function_hash(probe, flags, layout_tag + [t for o in sorted(derivatives)
+                                                    for t in (o, derivatives[o].serialize())])
     name = f"optas_nlp_{key}"
     F = cs.Function(name, [x, p], [f, g], ["x", "p"], ["f", "g"])
-    J = F.jacobian()
     named = {option: _renamed(fn, f"{name}_{option}") for option, fn in derivatives.items()}
-    functions = [F, J, *named.values()] if named else [F, J, J.jacobian()]
+    if named and isinstance(x, cs.MX):
+        # Mapped step functions (optas.stage_functions): besides the plugin's own derivatives, one
+        # adjoint (CasADi's adj1_ naming), from which the plugin builds its multiplier gradient; the
+        # full Jacobian in p of the maps would be most of the code (16 MB of C at T = 200).
+        functions = [F, F.reverse(1), *named.values()]
+    else:
+        J = F.jacobian()
+        functions = [F, J, *named.values()] if named else [F, J, J.jacobian()]
     library = _build_library(functions, key, "optas_nlp", flags, verbose)
     if library is None:
         return None

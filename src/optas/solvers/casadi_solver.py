@@ -133,6 +133,8 @@ class CasADiSolver(Solver):
         self._step_order: Optional[StepOrder] = None
         #: how the plugin sees the steps of a trajectory (fatrop): the layout used, or why there is none
         self.stage_structure = ""
+        #: with ``compile=True`` on a long trajectory: the step functions its compiled code is made of
+        self.mapped_steps = ""
         user_options = dict(solver_options or {})
         if solver_name == "auto":
             from .auto import choose
@@ -204,6 +206,7 @@ class CasADiSolver(Solver):
         k = self.real_time_iterations
         how += f", real-time iterations: {k} SQP step{'s' if k > 1 else ''} per solve" if k else ""
         how += f", steps: {self.stage_structure}" if self.stage_structure else ""
+        how += f", compiled as {self.mapped_steps}" if self.mapped_steps else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
 
@@ -233,8 +236,10 @@ class CasADiSolver(Solver):
         if compile:
             from ..codegen import compiled_nlp
 
-            # Cost, constraints and their first and second derivatives as one cached C library.
-            compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options)
+            # Cost, constraints and their first and second derivatives as one cached C library; of a long
+            # trajectory, built from mapped step functions (optas.stage_functions), else of the flat problem.
+            source = self._mapped_steps(name, layout) or nlp
+            compiled = compiled_nlp(source["x"], source["p"], source["f"], source["g"], name, options)
             if compiled is not None:
                 nlp = compiled.nlp
                 options.update(compiled.options)
@@ -245,6 +250,25 @@ class CasADiSolver(Solver):
         self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
         # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
         self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
+
+    def _mapped_steps(self, name: str, layout: Optional[StageLayout]) -> Optional[dict]:
+        """The NLP as mapped step functions, for compiling: where the plugin takes its derivative
+        functions as options (their code is then per kind of step) and the problem has enough steps."""
+        from ..codegen import PLUGIN_DERIVATIVES
+        from ..stage_functions import staged_nlp, worth_staging
+
+        if name not in PLUGIN_DERIVATIVES or layout is not None:  # a plugin in step order derives its own
+            return None
+        try:
+            found = self.opt.stage_layout()
+        except NotStaged:
+            return None
+        if not worth_staging(self.opt, found):
+            return None
+        staged = staged_nlp(self.opt, found)
+        self.mapped_steps = f"{staged.kinds} step function{'s' if staged.kinds != 1 else ''} mapped over " \
+                            f"{staged.steps} steps"
+        return staged.nlp
 
     def _stage_layout(self, name: str, options: dict) -> Optional[StageLayout]:
         """The problem in step order for ``name`` (fatrop), its structure options set; ``None`` (and

@@ -44,6 +44,13 @@ _DATA_NAMES = {"qp": ("h", "g", "a", "lba", "uba", "lbx", "ubx", "b"), "nlp": ("
 FastResult = Tuple[np.ndarray, np.ndarray, np.ndarray, BackendReport]
 
 
+#: instructions up to which the bounds and the feasibility check are compiled: they are a few
+#: elementwise operations per entry, interpreted in a fraction of a millisecond, while gcc spends
+#: 11 s (bounds, 9k instructions, -O2) and 18 s (check, 44k, -O1) on those of a 2786-variable plan;
+#: the arm MPC's (0.9k and 4.3k) stay compiled
+ELEMENTWISE_COMPILE_LIMIT = 5_000
+
+
 class FastCall:
     """Solve ``opt`` with a CasADi plugin made by ``make_plugin(options)``, on preallocated buffers.
 
@@ -96,7 +103,8 @@ class FastCall:
             except Exception:
                 pass  # this plugin's loop has no C code generation: it keeps its native loop
         if self._single is None and want:
-            data, check = compile_function(data), compile_function(check)
+            data, check = (compile_function(fn) if fn.n_instructions() <= ELEMENTWISE_COMPILE_LIMIT else fn
+                           for fn in (data, check))
             self.compiled = "problem functions"
         # With a compiled loop the interpreted chain stays, to report why the loop failed.
         self._chain(data, check)
