@@ -134,9 +134,13 @@ def plan(args) -> list[dict]:
         for T in Ts + ([] if quick or args.T else [800]):
             jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", str(T)]))
-        if 200 in Ts:  # fatrop on the problem in step order (optas.stages): a route, beside the targets
+        if 200 in Ts:  # fatrop on the problem in step order (optas.stages): routes, beside the targets
             jobs.append(dict(group="long_horizon", key="lh_fatrop_T200", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fatrop", "--T", "200"]))
+            if not quick:  # and compiled as mapped step functions (optas.stage_functions), from an empty cache
+                jobs.append(dict(group="long_horizon", key="lh_fatrop-compiled_T200", impl="ours",
+                                 script="long_horizon.py", argv=["--solver", "fatrop-compiled", "--T", "200"],
+                                 timeout=COMPILE_BUDGET_S * 6, cold_compile=True))
         if not quick and 200 in Ts:
             jobs.append(dict(group="long_horizon", key="lh_ipopt-compiled_T200", impl="ours",
                              script="long_horizon.py", argv=["--solver", "ipopt-compiled", "--T", "200"],
@@ -361,15 +365,21 @@ def long_horizon_targets() -> list[list[str]]:
     comp = load("ours", "lh_ipopt-compiled_T200")
     if comp is not None:
         if ok(comp):
-            t = phase(comp, "setup")
+            t = comp["setup_s"]  # wall time: gcc runs in a child process, outside this process's CPU clock
             good = t <= COMPILE_BUDGET_S and comp["did_solve"]
-            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s (empty cache) "
-                         "and converges", f"{t:.1f} s, {'solved' if comp['did_solve'] else 'not solved'}",
+            rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s (empty cache, "
+                         "wall) and converges", f"{t:.1f} s, {'solved' if comp['did_solve'] else 'not solved'}",
                          "yes" if good else "NO"])
             if ok(pub):
                 rows.append(["(route) long horizon T=200 compile=True (mapped step functions): solve vs the "
                              "published IPOPT", f"{phase(pub, 'solve') / phase(comp, 'solve'):.1f}x, cost "
                              f"{comp['cost']:.5g}", "—"])
+            fc = load("ours", "lh_fatrop-compiled_T200")
+            if ok(pub) and ok(fc):
+                rel = abs(fc["cost"] - pub["cost"]) / max(abs(pub["cost"]), 1e-12)
+                rows.append(["(route) long horizon T=200 fatrop in step order, compiled: solve vs the published "
+                             "IPOPT (compile, wall, empty cache)", f"{phase(pub, 'solve') / phase(fc, 'solve'):.1f}x "
+                             f"({fc['setup_s']:.1f} s)", "yes" if rel <= 0.01 and fc["did_solve"] else "NO"])
         else:
             rows.append([f"long horizon T=200 compile=True: compiles within {COMPILE_BUDGET_S:.0f} s and converges",
                          str(comp.get("reason", comp.get("status")))[:40], "NO"])

@@ -79,7 +79,20 @@ def test_compiled_long_plans_are_mapped_step_functions_and_give_ipopts_answer(tm
     assert solver.mapped_steps == f"3 step functions mapped over {T} steps"
     assert "compiled as 3 step functions" in repr(solver)
     np.testing.assert_allclose(_solve(solver, T), reference, atol=1e-7)
-    assert any(tmp_path.glob("optas_nlp_*.so"))
+    assert len(list(tmp_path.glob("optas_deps_*.so"))) == 1  # every function IPOPT builds, one library
+
+
+def test_fatrop_compiled_in_step_order_gives_ipopts_answer(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPTAS_CACHE_DIR", str(tmp_path))
+    T = MIN_STEPS
+    opt = point_mass(T, middle_weight=10.0)
+    reference = _solve(optas.CasADiSolver(opt).setup("ipopt"), T)
+    for fast in (True, False):  # compiled on the fast path, and interpreted on the plain one
+        solver = optas.CasADiSolver(opt).setup("fatrop", fast=fast, compile=fast)
+        assert solver.stage_structure.startswith(f"{T} steps")
+        assert solver.mapped_steps == (f"3 step functions mapped over {T} steps" if fast else "")
+        np.testing.assert_allclose(_solve(solver, T), reference, atol=1e-6)
+    assert len(list(tmp_path.glob("optas_deps_*.so"))) == 1
 
 
 def test_short_plans_compile_the_flat_problem(tmp_path, monkeypatch):

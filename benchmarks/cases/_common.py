@@ -111,12 +111,14 @@ def make_solver(optas, opt, name: str, ipopt_options: dict | None = None, case: 
         except TypeError as e:  # the published package has no fast path
             raise NotAvailable(f"setup(..., fast=True, compile=True) not accepted: {e}") from e
         return solver, "CasADiSolver ipopt, fast path, compiled"
-    if name == "fatrop":  # the problem in step order for fatrop's Riccati recursion (optas.stages)
+    if name in ("fatrop", "fatrop-compiled"):  # the problem in step order for fatrop's Riccati recursion
+        compile_ = name == "fatrop-compiled"
         try:
-            solver = optas.CasADiSolver(opt).setup("fatrop", fast=True)
+            solver = optas.CasADiSolver(opt).setup("fatrop", fast=True, compile=compile_)
         except TypeError as e:  # the published package has no fast path
-            raise NotAvailable(f"setup('fatrop', fast=True) not accepted: {e}") from e
-        return solver, f"CasADiSolver fatrop, fast path, steps: {getattr(solver, 'stage_structure', '?')}"
+            raise NotAvailable(f"setup('fatrop', fast=True, compile={compile_}) not accepted: {e}") from e
+        return solver, f"CasADiSolver fatrop, fast path{', compiled' if compile_ else ''}, steps: " \
+                       f"{getattr(solver, 'stage_structure', '?')}"
     if name == "fast" and fast_config() is None:
         name = "auto"
     if name in ("auto", "auto-rti"):

@@ -117,7 +117,7 @@ def main(argv=None):
     p.add_argument("--w-dq", type=float, default=1e-3)
     p.add_argument("--max-iter", type=int, default=500)
     p.add_argument("--solver", default="ipopt",
-                   choices=["ipopt", "slsqp", "sqpmethod", "fast", "ipopt-compiled", "fatrop"])
+                   choices=["ipopt", "slsqp", "sqpmethod", "fast", "ipopt-compiled", "fatrop", "fatrop-compiled"])
     args = p.parse_args(argv)
     return C.run_case(f"long_horizon/{args.solver}/T{args.T}", args, body)
 

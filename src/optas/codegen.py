@@ -111,11 +111,13 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: S
 
 def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
                    verbose: bool, patch: Optional[Callable[[str], str]] = None,
-                   libraries: Sequence[str] = ()) -> Optional[Path]:
+                   libraries: Sequence[str] = (), write_source: Optional[Callable[[str], None]] = None
+                   ) -> Optional[Path]:
     """Generate ``functions`` into one C file and compile it to ``<cache>/<stem>_<key>.so`` (reused when present).
 
     ``patch`` rewrites the generated source before it is compiled (it raises ``ValueError`` when the
     source is not what it expects; nothing is compiled then); its identity must be part of ``key``.
+    ``write_source(filename)``, when given, writes the source instead (in the working directory).
     """
     compiler = find_compiler()
     if compiler is None:
@@ -127,13 +129,16 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
         return library
     with tempfile.TemporaryDirectory(prefix="optas_cg_") as tmp:
         source = f"{stem}_{key}.c"
-        cg = cs.CodeGenerator(source, {"with_header": False})
-        for f in functions:
-            cg.add(f)
         cwd = os.getcwd()
         try:
             os.chdir(tmp)
-            cg.generate()
+            if write_source is not None:
+                write_source(source)
+            else:
+                cg = cs.CodeGenerator(source, {"with_header": False})
+                for f in functions:
+                    cg.add(f)
+                cg.generate()
         finally:
             os.chdir(cwd)
         if patch is not None:
@@ -251,6 +256,37 @@ def _instructions(functions: Sequence[cs.Function]) -> int:
     return len(cg.dump()) // _CHARS_PER_INSTRUCTION
 
 
+#: flags of a plugin's generated dependencies over mapped step functions: about 2 MB of C at T = 200,
+#: which gcc compiles in 11 s at -O1 (see nlp_flags)
+DEPENDENCY_FLAGS = ("-O1", "-fPIC", "-shared")
+
+
+def compiled_dependencies(nlp: dict, plugin: str, plugin_options: dict, verbose: bool = False) -> Optional[str]:
+    """Every function ``plugin`` builds for ``nlp`` (CasADi's ``generate_dependencies``), compiled into
+    one cached library; its path, for ``casadi.nlpsol(name, plugin, path, options)`` (``None``: no
+    compiler, or the compile failed).
+
+    The library is keyed by the NLP's graph, the plugin and the options that shape its functions
+    (printing options do not). Made for the mapped step functions of :mod:`optas.stage_functions`,
+    whose own derivatives are small; any plugin, fatrop included, loads them this way.
+    """
+    F = cs.Function("optas_nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+    shaping = {k: v for k, v in plugin_options.items() if "print" not in k and k not in _RUNTIME_OPTIONS}
+    key = function_hash(F, DEPENDENCY_FLAGS, ["dependencies", plugin, repr(sorted(shaping.items()))])
+
+    def write(source: str) -> None:
+        with warnings.catch_warnings():
+            twin = cs.nlpsol("optas_nlp_twin", plugin, nlp, dict(plugin_options, error_on_fail=False))
+        twin.generate_dependencies(source)
+
+    library = _build_library([], key, "optas_deps", DEPENDENCY_FLAGS, verbose, write_source=write)
+    return None if library is None else str(library)
+
+
+#: an option that changes how a failure is reported, not the functions a plugin builds
+_RUNTIME_OPTIONS = ("error_on_fail",)
+
+
 def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] = None,
                  plugin_options: Optional[dict] = None, verbose: bool = False) -> Optional[CompiledNLP]:
     """The NLP ``(x, p) → (f, g)`` and its derivatives as one compiled library (``None`` if none).
@@ -266,21 +302,12 @@ def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] =
     derivatives = _plugin_derivatives(plugin, sx_nlp, plugin_options)
     probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
     flags = nlp_flags(_instructions([probe, *derivatives.values()]))
-    # what the library holds besides F differs for mapped step functions (below): part of the key
-    layout_tag = ["mapped steps: F, adj1, derivatives"] if isinstance(x, cs.MX) and derivatives else []
-    key = function_hash(probe, flags, layout_tag + [t for o in sorted(derivatives)
-                                                    for t in (o, derivatives[o].serialize())])
+    key = function_hash(probe, flags, [t for o in sorted(derivatives) for t in (o, derivatives[o].serialize())])
     name = f"optas_nlp_{key}"
     F = cs.Function(name, [x, p], [f, g], ["x", "p"], ["f", "g"])
     named = {option: _renamed(fn, f"{name}_{option}") for option, fn in derivatives.items()}
-    if named and isinstance(x, cs.MX):
-        # Mapped step functions (optas.stage_functions): besides the plugin's own derivatives, one
-        # adjoint (CasADi's adj1_ naming), from which the plugin builds its multiplier gradient; the
-        # full Jacobian in p of the maps would be most of the code (16 MB of C at T = 200).
-        functions = [F, F.reverse(1), *named.values()]
-    else:
-        J = F.jacobian()
-        functions = [F, J, *named.values()] if named else [F, J, J.jacobian()]
+    J = F.jacobian()
+    functions = [F, J, *named.values()] if named else [F, J, J.jacobian()]
     library = _build_library(functions, key, "optas_nlp", flags, verbose)
     if library is None:
         return None

@@ -233,39 +233,46 @@ class CasADiSolver(Solver):
         if layout is not None:
             nlp = reordered_nlp(nlp, layout)
         sx_nlp = dict(nlp)
+        library = None
         if compile:
-            from ..codegen import compiled_nlp
+            from ..codegen import compiled_dependencies, compiled_nlp
 
-            # Cost, constraints and their first and second derivatives as one cached C library; of a long
-            # trajectory, built from mapped step functions (optas.stage_functions), else of the flat problem.
-            source = self._mapped_steps(name, layout) or nlp
-            compiled = compiled_nlp(source["x"], source["p"], source["f"], source["g"], name, options)
-            if compiled is not None:
-                nlp = compiled.nlp
-                options.update(compiled.options)
+            # Cost, constraints and their derivatives as one cached C library: of a long trajectory, every
+            # function the plugin builds from mapped step functions (optas.stage_functions); else the flat
+            # problem's functions (and the derivatives the plugin takes as options).
+            mapped = self._mapped_steps(layout)
+            if mapped is not None:
+                library = compiled_dependencies(mapped, name, options)
+            else:
+                compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options)
+                if compiled is not None:
+                    nlp = compiled.nlp
+                    options.update(compiled.options)
         self._kind = "nlp"
         self._options = options
 
         self._step_order = StepOrder(layout) if layout is not None else None
-        self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
+        if library is not None:
+            self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, library, opts)
+        else:
+            self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
         # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
         self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
 
-    def _mapped_steps(self, name: str, layout: Optional[StageLayout]) -> Optional[dict]:
-        """The NLP as mapped step functions, for compiling: where the plugin takes its derivative
-        functions as options (their code is then per kind of step) and the problem has enough steps."""
-        from ..codegen import PLUGIN_DERIVATIVES
+    def _mapped_steps(self, layout: Optional[StageLayout]) -> Optional[dict]:
+        """The NLP as mapped step functions, for compiling, when the problem has enough steps; in step
+        order when the plugin sees it so (``layout``)."""
         from ..stage_functions import staged_nlp, worth_staging
 
-        if name not in PLUGIN_DERIVATIVES or layout is not None:  # a plugin in step order derives its own
-            return None
-        try:
-            found = self.opt.stage_layout()
-        except NotStaged:
-            return None
+        found = layout
+        if found is None:
+            try:
+                found = self.opt.stage_layout()
+            except NotStaged:
+                return None
         if not worth_staging(self.opt, found):
             return None
-        staged = staged_nlp(self.opt, found)
+        staged = staged_nlp(self.opt, found, in_step_order=layout is not None)
         self.mapped_steps = f"{staged.kinds} step function{'s' if staged.kinds != 1 else ''} mapped over " \
                             f"{staged.steps} steps"
         return staged.nlp
