@@ -80,6 +80,10 @@ def test_compiled_long_plans_are_mapped_step_functions_and_give_ipopts_answer(tm
     assert "compiled as 3 step functions" in repr(solver)
     np.testing.assert_allclose(_solve(solver, T), reference, atol=1e-7)
     assert len(list(tmp_path.glob("optas_deps_*.so"))) == 1  # every function IPOPT builds, one library
+    again = optas.CasADiSolver(opt).setup("ipopt", fast=True, compile=True)  # from the cache: found, not made
+    assert again.mapped_steps == solver.mapped_steps
+    np.testing.assert_allclose(_solve(again, T), reference, atol=1e-7)
+    assert len(list(tmp_path.glob("optas_deps_*.so"))) == 1
 
 
 def test_fatrop_compiled_in_step_order_gives_ipopts_answer(tmp_path, monkeypatch):

@@ -261,26 +261,26 @@ def _instructions(functions: Sequence[cs.Function]) -> int:
 DEPENDENCY_FLAGS = ("-O1", "-fPIC", "-shared")
 
 
-def compiled_dependencies(nlp: dict, plugin: str, plugin_options: dict, verbose: bool = False) -> Optional[str]:
-    """Every function ``plugin`` builds for ``nlp`` (CasADi's ``generate_dependencies``), compiled into
-    one cached library; its path, for ``casadi.nlpsol(name, plugin, path, options)`` (``None``: no
-    compiler, or the compile failed).
+def compiled_dependencies(key_function: cs.Function, make_nlp: Callable[[], dict], plugin: str,
+                          plugin_options: dict, tag: str = "", verbose: bool = False) -> Optional[Path]:
+    """Every function ``plugin`` builds for the NLP ``make_nlp()`` (CasADi's ``generate_dependencies``),
+    compiled into one cached library; its path, for ``casadi.nlpsol(name, plugin, str(path), options)``
+    (``None``: no compiler, or the compile failed).
 
-    The library is keyed by the NLP's graph, the plugin and the options that shape its functions
-    (printing options do not). Made for the mapped step functions of :mod:`optas.stage_functions`,
-    whose own derivatives are small; any plugin, fatrop included, loads them this way.
+    The library is keyed by ``key_function`` (what the NLP is made from, with ``tag`` naming how),
+    the plugin and the options that shape its functions (printing options do not), so that a cached
+    library is found without making the NLP. Made for the mapped step functions of
+    :mod:`optas.stage_functions`, whose own derivatives are small; any plugin, fatrop included,
+    loads them this way.
     """
-    F = cs.Function("optas_nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     shaping = {k: v for k, v in plugin_options.items() if "print" not in k and k not in _RUNTIME_OPTIONS}
-    key = function_hash(F, DEPENDENCY_FLAGS, ["dependencies", plugin, repr(sorted(shaping.items()))])
+    key = function_hash(key_function, DEPENDENCY_FLAGS, ["dependencies", tag, plugin, repr(sorted(shaping.items()))])
 
     def write(source: str) -> None:
-        with warnings.catch_warnings():
-            twin = cs.nlpsol("optas_nlp_twin", plugin, nlp, dict(plugin_options, error_on_fail=False))
+        twin = cs.nlpsol("optas_nlp_twin", plugin, make_nlp(), dict(plugin_options, error_on_fail=False))
         twin.generate_dependencies(source)
 
-    library = _build_library([], key, "optas_deps", DEPENDENCY_FLAGS, verbose, write_source=write)
-    return None if library is None else str(library)
+    return _build_library([], key, "optas_deps", DEPENDENCY_FLAGS, verbose, write_source=write)
 
 
 #: an option that changes how a failure is reported, not the functions a plugin builds

@@ -111,6 +111,10 @@ def staged_nlp(opt: "Optimization", layout: StageLayout, in_step_order: bool = F
     return StagedNLP({"x": x, "p": p, "f": f, "g": g}, len(kinds), covered)
 
 
+#: names how :func:`staged_nlp` maps the steps, in the key of a compiled library (a change of the
+#: method makes new libraries, never reuses one made the old way)
+STAGING = "mapped step functions v1"
+
 #: steps from which compiled code is made of mapped step functions (below, the flat problem's code
 #: is small enough; see worth_staging)
 MIN_STEPS = 50

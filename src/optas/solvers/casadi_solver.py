@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
 from typing import Any, Mapping, Optional, cast
 
 import casadi as cs
@@ -235,15 +238,13 @@ class CasADiSolver(Solver):
         sx_nlp = dict(nlp)
         library = None
         if compile:
-            from ..codegen import compiled_dependencies, compiled_nlp
+            from ..codegen import compiled_nlp
 
             # Cost, constraints and their derivatives as one cached C library: of a long trajectory, every
             # function the plugin builds from mapped step functions (optas.stage_functions); else the flat
             # problem's functions (and the derivatives the plugin takes as options).
-            mapped = self._mapped_steps(layout)
-            if mapped is not None:
-                library = compiled_dependencies(mapped, name, options)
-            else:
+            library = self._mapped_library(name, layout, options)
+            if library is None:
                 compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options)
                 if compiled is not None:
                     nlp = compiled.nlp
@@ -253,16 +254,19 @@ class CasADiSolver(Solver):
 
         self._step_order = StepOrder(layout) if layout is not None else None
         if library is not None:
-            self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, library, opts)
+            self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, str(library), opts)
         else:
             self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
         # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
         self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
 
-    def _mapped_steps(self, layout: Optional[StageLayout]) -> Optional[dict]:
-        """The NLP as mapped step functions, for compiling, when the problem has enough steps; in step
-        order when the plugin sees it so (``layout``)."""
-        from ..stage_functions import staged_nlp, worth_staging
+    def _mapped_library(self, name: str, layout: Optional[StageLayout], options: dict) -> Optional[Path]:
+        """The compiled library of the NLP as mapped step functions (``None`` below
+        :data:`~optas.stage_functions.MIN_STEPS` steps or without a compiler); in step order when the
+        plugin sees it so (``layout``). A cached library is found from the flat problem, without
+        mapping its steps again; what it was made of is kept beside it (:attr:`mapped_steps`)."""
+        from ..codegen import compiled_dependencies
+        from ..stage_functions import STAGING, staged_nlp, worth_staging
 
         found = layout
         if found is None:
@@ -272,10 +276,27 @@ class CasADiSolver(Solver):
                 return None
         if not worth_staging(self.opt, found):
             return None
-        staged = staged_nlp(self.opt, found, in_step_order=layout is not None)
-        self.mapped_steps = f"{staged.kinds} step function{'s' if staged.kinds != 1 else ''} mapped over " \
-                            f"{staged.steps} steps"
-        return staged.nlp
+        in_step_order = layout is not None
+        made: dict = {}
+
+        def make() -> dict:
+            made["staged"] = staged = staged_nlp(self.opt, found, in_step_order=in_step_order)
+            return staged.nlp
+
+        flat = cs.Function("optas_flat_nlp", [self.opt.x, self.opt.p], [self.opt.cost, self.opt.g])
+        order = (hashlib.sha256(b"".join(a.tobytes() for a in (found.x_order, found.g_order, found.g_scale)))
+                 .hexdigest() if in_step_order else "problem order")
+        library = compiled_dependencies(flat, make, name, options, tag=f"{STAGING}, {order}")
+        if library is None:
+            return None
+        about = library.with_suffix(".json")
+        if "staged" in made:
+            staged = made["staged"]
+            about.write_text(json.dumps({"kinds": staged.kinds, "steps": staged.steps}))
+        known = json.loads(about.read_text()) if about.exists() else None
+        self.mapped_steps = (f"{known['kinds']} step function{'s' if known['kinds'] != 1 else ''} mapped over "
+                             f"{known['steps']} steps" if known else "mapped step functions")
+        return library
 
     def _stage_layout(self, name: str, options: dict) -> Optional[StageLayout]:
         """The problem in step order for ``name`` (fatrop), its structure options set; ``None`` (and
