@@ -237,23 +237,8 @@ def _plugin_derivatives(plugin: Optional[str], nlp: dict, plugin_options: dict) 
 
 
 def _renamed(f: cs.Function, name: str) -> cs.Function:
-    args = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
+    args = f.sx_in()
     return cs.Function(name, args, f.call(args), f.name_in(), f.name_out())
-
-
-#: characters of generated C per SX instruction, about (the fig-8 and arm-MPC functions here)
-_CHARS_PER_INSTRUCTION = 40
-
-
-def _instructions(functions: Sequence[cs.Function]) -> int:
-    """The SX instructions ``functions`` amount to. An MX function counts its nodes only (a map over
-    200 steps is one), so its size is read from its generated C instead."""
-    if all(f.is_a("SXFunction") for f in functions):
-        return sum(f.n_instructions() for f in functions)
-    cg = cs.CodeGenerator("optas_size_probe", {"with_header": False})
-    for f in functions:
-        cg.add(f)
-    return len(cg.dump()) // _CHARS_PER_INSTRUCTION
 
 
 #: flags of a plugin's generated dependencies over mapped step functions: about 2 MB of C at T = 200,
@@ -274,7 +259,8 @@ def compiled_dependencies(key_function: cs.Function, make_nlp: Callable[[], dict
     loads them this way.
     """
     shaping = {k: v for k, v in plugin_options.items() if "print" not in k and k not in _RUNTIME_OPTIONS}
-    key = function_hash(key_function, DEPENDENCY_FLAGS, ["dependencies", tag, plugin, repr(sorted(shaping.items()))])
+    key = function_hash(key_function, DEPENDENCY_FLAGS,
+                        ["dependencies", tag, plugin, repr(sorted(shaping.items()))])
 
     def write(source: str) -> None:
         twin = cs.nlpsol("optas_nlp_twin", plugin, make_nlp(), dict(plugin_options, error_on_fail=False))
@@ -301,12 +287,12 @@ def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] =
     sx_nlp = {"x": x, "p": p, "f": f, "g": g}
     derivatives = _plugin_derivatives(plugin, sx_nlp, plugin_options)
     probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
-    flags = nlp_flags(_instructions([probe, *derivatives.values()]))
+    flags = nlp_flags(probe.n_instructions() + sum(fn.n_instructions() for fn in derivatives.values()))
     key = function_hash(probe, flags, [t for o in sorted(derivatives) for t in (o, derivatives[o].serialize())])
     name = f"optas_nlp_{key}"
     F = cs.Function(name, [x, p], [f, g], ["x", "p"], ["f", "g"])
-    named = {option: _renamed(fn, f"{name}_{option}") for option, fn in derivatives.items()}
     J = F.jacobian()
+    named = {option: _renamed(fn, f"{name}_{option}") for option, fn in derivatives.items()}
     functions = [F, J, *named.values()] if named else [F, J, J.jacobian()]
     library = _build_library(functions, key, "optas_nlp", flags, verbose)
     if library is None:
