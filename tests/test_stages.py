@@ -103,6 +103,10 @@ def _span_row(b, X, V):
     b.add_leq_inequality_constraint("span", X[0, 2] - X[0, 0], 5.0)
 
 
+def _rate_limit(b, X, V):  # an inequality over two steps: a solver in step order would close it
+    b.add_leq_inequality_constraint("rate", V[:, 1:] - V[:, :-1], 0.5)
+
+
 def _shared_variable(b, X, V):
     s = b.add_decision_variables("slack", 1)
     b.add_cost_term("slack", optas.sumsqr(s))
@@ -112,8 +116,9 @@ def _shared_variable(b, X, V):
     ("integrate", _couple_cost, "the cost or a nonlinear row couples steps"),
     ("integrate", _span_row, "row span[0] couples steps 0 and 2"),
     ("integrate", _shared_variable, "decision variable 'slack' has 1 column"),
+    ("integrate", _rate_limit, "row rate[0] couples steps 0 and 1 and is an inequality"),
     ("parametric", None, "row dyn[0]: its next state enters nonlinearly or with a parameter-dependent"),
-], ids=["cost over two steps", "row over three steps", "shared variable", "parametric dynamics"])
+], ids=["cost over two steps", "row over three steps", "shared variable", "rate limit", "parametric dynamics"])
 def test_a_problem_without_a_step_layout_is_refused_in_words(dynamics, extra, words):
     opt = point_mass(dynamics, extra)
     with pytest.raises(NotStaged, match=re.escape(words)):

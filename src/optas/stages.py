@@ -10,9 +10,10 @@ the problem alone:
 * a variable's step is its column in its label (every label has ``T`` or
   ``T − 1`` columns);
 * a row that touches one step is a path row of that step; a row that touches
-  steps ``k`` and ``k + 1`` is a dynamics row of step ``k`` when it has exactly
-  one variable of step ``k + 1``, with a constant coefficient (the variables
-  that appear so are the states, the others the controls);
+  steps ``k`` and ``k + 1`` is a dynamics row of step ``k`` when it is an
+  equality with exactly one variable of step ``k + 1``, with a constant
+  coefficient (the variables that appear so are the states, the others the
+  controls);
 * the Hessian of the cost and of the nonlinear rows couples no two steps.
 
 Anything else (a variable shared by all steps, a row over three steps, a cost
@@ -86,6 +87,9 @@ def stage_layout(opt: "Optimization") -> StageLayout:
         if last != k + 1 or ahead.size != 1:
             raise NotStaged(f"row {opt.g_row_name(r)} couples steps {k} and {last}"
                             + (f" through {ahead.size} variables of step {last}" if last == k + 1 else ""))
+        if not opt.is_equality_row[r]:  # a solver in step order closes every such row as an equality
+            raise NotStaged(f"row {opt.g_row_name(r)} couples steps {k} and {last} and is an inequality "
+                            "(dynamics rows are equalities)")
         v = int(ahead[0])
         if v in dynamics[k]:
             raise NotStaged(f"rows {opt.g_row_name(dynamics[k][v])} and {opt.g_row_name(r)} both give "
