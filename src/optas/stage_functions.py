@@ -60,14 +60,18 @@ def staged_nlp(opt: "Optimization", layout: StageLayout, in_step_order: bool = F
     step_terms, rest_terms = _by_step(cs.vertcat(*terms) if terms else cs.SX(0, 1), opt.x, step_of, len(step_vars),
                                       range(len(terms)))
     step_rows, rest_rows = _by_step(opt.g, opt.x, step_of, len(step_vars), range(opt.nlin, opt.ng))
+    p_index = {opt.p[i].element_hash(): i for i in range(opt.np)}
     kinds: Dict[Tuple, List[Tuple[np.ndarray, np.ndarray, List[int], cs.Function]]] = {}
     for k, v in enumerate(step_vars):
         if not step_terms[k] and not step_rows[k]:
             continue
         e = cs.vertcat(cs.sum1(cs.vertcat(*[terms[j] for j in step_terms[k]])) if step_terms[k] else cs.SX(0),
                        *[opt.g[r] for r in step_rows[k]])
-        reads = _columns(cs.jacobian_sparsity(e, opt.p))
+        reads = np.array(sorted({p_index[s.element_hash()] for s in cs.symvar(e) if s.element_hash() in p_index}),
+                         dtype=np.intp)
         fresh_v, fresh_p = cs.SX.sym("v", len(v)), cs.SX.sym("q", len(reads))
+        # every x it reads is the step's own: the steps were assigned by CasADi's dependency sparsity,
+        # which counts even floor() and comparisons
         fn = cs.Function("optas_step", [fresh_v, fresh_p], [cs.substitute(
             e, cs.vertcat(opt.x[v.tolist()], opt.p[reads.tolist()]), cs.vertcat(fresh_v, fresh_p))])
         key = (len(v), len(reads), e.numel(), fn.serialize())
@@ -142,12 +146,6 @@ def _step_variables(layout: StageLayout) -> List[np.ndarray]:
         out.append(layout.x_order[i: i + n_x + n_u])
         i += n_x + n_u
     return out
-
-
-def _columns(sp: cs.Sparsity) -> np.ndarray:
-    """The columns of ``sp`` with a nonzero."""
-    colind = np.asarray(sp.colind())
-    return np.flatnonzero(np.diff(colind))
 
 
 def _by_step(e: cs.SX, x: cs.SX, step_of: np.ndarray, steps: int,
