@@ -119,8 +119,8 @@ def staged_nlp(opt: "Optimization", layout: StageLayout, in_step_order: bool = F
 #: method makes new libraries, never reuses one made the old way)
 STAGING = "mapped step functions v1"
 
-#: steps from which compiled code is made of mapped step functions (below, the flat problem's code
-#: is small enough; see worth_staging)
+#: steps from which compiled code is made of mapped step functions; below, the flat problem is
+#: compiled as before (the arm MPC of the benchmarks, T = 20, whose measured speed is that code's)
 MIN_STEPS = 50
 
 
