@@ -138,3 +138,16 @@ def test_fatrop_without_a_layout_says_why_and_still_finds_ipopts_answer():
 def test_a_structure_given_by_the_caller_is_left_alone():
     solver = optas.CasADiSolver(point_mass()).setup("fatrop", {"structure_detection": "none"})
     assert solver.stage_structure == ""
+
+
+def test_a_batch_in_step_order_gives_each_entrys_solve():
+    opt = point_mass()
+    solver = optas.CasADiSolver(opt).setup("fatrop")
+    below = np.vstack([np.linspace(0, 2, T), -0.4 * np.sin(np.linspace(0, np.pi, T))])
+    params = [{"x0": START, "goal": g, "o": OBSTACLE} for g in ([2.0, 0.0], [2.0, 0.2], [1.8, -0.1])]
+    batch = solver.solve_batch(params, [{"pm/y/x": below}] * len(params), engine="serial")
+    assert all(batch.success)
+    for i, p in enumerate(params):  # the reference: the same solver, one entry at a time
+        solver.reset_initial_seed({"pm/y/x": below})
+        solver.reset_parameters(p)
+        np.testing.assert_array_equal(np.asarray(batch[i]["pm/y"]), np.asarray(solver.solve()["pm/y"]))
