@@ -103,6 +103,8 @@ class CasADiSolver(Solver):
                 by :mod:`optas.solvers.auto`: plugin, options, fast path and compiling; see
                 :attr:`picked`), an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a
                 QP plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
+                ``"fatrop"`` gets a trajectory in step order (:mod:`optas.stages`,
+                :attr:`stage_structure`) unless ``structure_detection`` is among the options.
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
@@ -121,9 +123,11 @@ class CasADiSolver(Solver):
                 become one library, built for this CPU (the plugin's loop is its own C++); for
                 plugins that take derivative functions as options (sqpmethod, ipopt, bonmin,
                 feasiblesqpmethod) exactly the ones the plugin would build, in ``x`` only (see
-                :func:`optas.codegen.compiled_nlp`). A QP plugin with C code generation
-                (``qrqp``) is compiled loop and all, for the others the QP data is. A compiled
-                loop reports no iteration count (``-1``).
+                :func:`optas.codegen.compiled_nlp`). A plan of at least 50 steps is compiled as
+                one function per kind of step mapped over the steps, with every function the
+                plugin builds from it (:mod:`optas.stage_functions`, :attr:`mapped_steps`). A QP
+                plugin with C code generation (``qrqp``) is compiled loop and all, for the others
+                the QP data is. A compiled loop reports no iteration count (``-1``).
             feasibility_tol: the solver's :attr:`feasibility_tol` (default: as constructed, 1e-6).
             real_time_iterations: ``k > 0``: every solve takes at most ``k`` SQP steps from the seed
                 (real-time iterations, for a controller that seeds each cycle with its shifted
