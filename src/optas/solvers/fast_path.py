@@ -44,10 +44,11 @@ _DATA_NAMES = {"qp": ("h", "g", "a", "lba", "uba", "lbx", "ubx", "b"), "nlp": ("
 FastResult = Tuple[np.ndarray, np.ndarray, np.ndarray, BackendReport]
 
 
-#: instructions up to which the bounds and the feasibility check are compiled: they are a few
-#: elementwise operations per entry, interpreted in a fraction of a millisecond, while gcc spends
-#: 11 s (bounds, 9k instructions, -O2) and 18 s (check, 44k, -O1) on those of a 2786-variable plan;
-#: the arm MPC's (0.9k and 4.3k) stay compiled
+#: instructions up to which the bounds and the feasibility check are compiled. They are a few
+#: elementwise operations per entry, interpreted at about 3.5 ns per instruction (29 µs and 166 µs
+#: for those of the 2786-variable T = 200 plan, whose solve takes 74–184 ms), while gcc spends 11 s
+#: (bounds, 9k instructions, -O2) and 18 s (check, 44k, -O1) on them; the arm MPC's (0.9k and 4.3k)
+#: stay compiled
 ELEMENTWISE_COMPILE_LIMIT = 5_000
 
 
