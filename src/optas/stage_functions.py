@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Dict, Iterable, List, NamedTuple, Optional, Tu
 import casadi as cs
 import numpy as np
 
-from .stages import StageLayout
+from .stages import StageLayout, rows_by_column
 
 if TYPE_CHECKING:
     from .optimization import Optimization
@@ -156,20 +156,8 @@ def _by_step(e: cs.SX, x: cs.SX, step_of: np.ndarray, steps: int,
     rest: List[int] = []
     if not entries:
         return by, rest
-    sp = cs.jacobian_sparsity(e, x)
-    colind, row = sp.get_ccs()
-    cols = np.repeat(np.arange(sp.size2()), np.diff(colind))
-    rows = np.asarray(row, dtype=np.intp)
-    first = np.full(e.numel(), -1)
-    last = np.full(e.numel(), -1)
-    if rows.size:
-        s = step_of[cols]
-        np.maximum.at(last, rows, s)
-        first[:] = steps
-        np.minimum.at(first, rows, s)
+    columns = rows_by_column(cs.jacobian_sparsity(e, x), e.numel())
     for j in entries:
-        if 0 <= first[j] == last[j]:
-            by[int(first[j])].append(j)
-        else:
-            rest.append(j)
+        touched = np.unique(step_of[columns[j]])
+        (by[int(touched[0])] if touched.size == 1 else rest).append(j)
     return by, rest

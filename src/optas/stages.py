@@ -71,7 +71,7 @@ def stage_layout(opt: "Optimization") -> StageLayout:
     T = int(step.max()) + 1 if step.size else 0
     if T < 2:
         raise NotStaged("the problem has a single time step")
-    rows = _rows_by_column(cs.jacobian_sparsity(opt.g, opt.x), opt.ng)
+    rows = rows_by_column(cs.jacobian_sparsity(opt.g, opt.x), opt.ng)
     path: List[List[int]] = [[] for _ in range(T)]
     dynamics: List[Dict[int, int]] = [{} for _ in range(T)]  # per step: next-step variable → row
     for r, cols in enumerate(rows):
@@ -160,8 +160,8 @@ def _split_steps(opt: "Optimization", step: np.ndarray, T: int, state_keys: set)
     return states, controls
 
 
-def _rows_by_column(sp: cs.Sparsity, n_rows: int) -> List[np.ndarray]:
-    """The columns of each row of ``sp``."""
+def rows_by_column(sp: cs.Sparsity, n_rows: int) -> List[np.ndarray]:
+    """The columns of each of the ``n_rows`` rows of ``sp`` (a Jacobian's: the variables each row reads)."""
     colind, row = sp.get_ccs()
     cols = np.repeat(np.arange(sp.size2()), np.diff(colind))
     order = np.argsort(np.asarray(row, dtype=np.intp), kind="stable")
