@@ -72,11 +72,13 @@ def orange_pixels(img: np.ndarray) -> int:
     """Pixels of the KUKA's URDF 'Orange' material (1.0, 0.42, 0.04), shaded.
 
     The viewer fades materials in: on a loaded machine Chromium's virtual time may end while
-    the orange is still pale (seen: RGB 240, 175, 130 on the way to 231, 129, 57), so the
-    test is on hue (red well above blue, green between them), not on saturation.
+    the orange is still pale (seen: RGB 240, 175, 130 on the way to 231, 129, 57; in a CI run
+    every budget's shot paler still, 237 pixels at the old bounds), so the test is on hue (red
+    above blue, green between them), not on saturation. The obstacle's pink has green equal to
+    blue, the path is green, the links blue and the grid grey: none of them counts.
     """
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    return int(((r > 150) & (r - b > 80) & (g > b) & (g < r - 40)).sum())
+    return int(((r > 150) & (r - b > 50) & (g > b + 10) & (g < r - 20)).sum())
 
 
 def test_browser_view_shows_the_robot_and_plan(tmp_path):
