@@ -371,3 +371,31 @@ def test_scipy_method_names_are_case_insensitive():
     s = optas.ScipyMinimizeSolver(CASES["booth"].build()).setup("slsqp")
     s.reset_parameters({"c": [7, 5]})
     np.testing.assert_allclose(np.asarray(s.solve()["x"]).flatten(), [1, 3], atol=1e-5)
+
+
+def test_silencing_a_plugin_banner_in_two_threads_at_once_leaves_stdout_working(capfd):
+    """Solvers built in two threads at once (the Dask engine's workers of several threads) each
+    silence the plugins' banners; both redirections are process-wide, so they take turns."""
+    import sys
+    import threading
+    import time
+
+    from optas.solvers.casadi_options import native_stdout_silenced
+
+    before = sys.stdout
+
+    def silence():
+        for _ in range(20):
+            with native_stdout_silenced():
+                print("hidden")
+                time.sleep(0.001)  # overlap the other thread's block
+
+    threads = [threading.Thread(target=silence) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sys.stdout is before
+    print("shown")
+    out = capfd.readouterr().out
+    assert "shown" in out and "hidden" not in out

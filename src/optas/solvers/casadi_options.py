@@ -15,6 +15,7 @@ import contextlib
 import ctypes
 import os
 import sys
+import threading
 from typing import Callable, Dict, Iterator, Mapping
 
 #: options that silence a plugin's per-solve output
@@ -152,6 +153,10 @@ def plugin_options(name: str, user: dict) -> dict:
     return options
 
 
+#: held by the thread inside native_stdout_silenced
+_SILENCING = threading.RLock()
+
+
 @contextlib.contextmanager
 def native_stdout_silenced() -> Iterator[None]:
     """Send standard output to /dev/null for the block, both C's and Python's.
@@ -160,24 +165,26 @@ def native_stdout_silenced() -> Iterator[None]:
     initialised (qpOASES, inside sqpmethod and blocksqp too), whatever their options say.
     CasADi's Python module sends its plugins' printing to ``sys.stdout``, C libraries write to
     file descriptor 1; both are covered. ``sys.stdout`` is flushed first so nothing of the
-    caller's is lost.
+    caller's is lost. One thread at a time (both are process-wide: two threads' blocks overlapping
+    would leave ``sys.stdout`` on a closed file); a thread may nest blocks.
     """
-    try:
-        fd = sys.__stdout__.fileno() if sys.__stdout__ is not None else 1
-    except (AttributeError, OSError, ValueError):  # no real stdout (embedded interpreters)
-        yield
-        return
-    sys.stdout.flush()
-    libc = ctypes.CDLL(None)
-    libc.fflush(None)
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
-            os.dup2(devnull.fileno(), fd)
-            try:
-                yield
-            finally:
-                libc.fflush(None)  # what the block left in C's buffers goes to /dev/null too
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
+    with _SILENCING:
+        try:
+            fd = sys.__stdout__.fileno() if sys.__stdout__ is not None else 1
+        except (AttributeError, OSError, ValueError):  # no real stdout (embedded interpreters)
+            yield
+            return
+        sys.stdout.flush()
+        libc = ctypes.CDLL(None)
+        libc.fflush(None)
+        saved = os.dup(fd)
+        try:
+            with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+                os.dup2(devnull.fileno(), fd)
+                try:
+                    yield
+                finally:
+                    libc.fflush(None)  # what the block left in C's buffers goes to /dev/null too
+                    os.dup2(saved, fd)
+        finally:
+            os.close(saved)
