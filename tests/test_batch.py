@@ -220,6 +220,39 @@ def test_threads_solve_the_rejected_entries_on_twins_with_the_same_answers(pose_
     assert any("maximum iterations" in s for s in first.status)
 
 
+class Overlaps:
+    """An ``accept`` that keeps its answer in one shared buffer (as a buffered CasADi call does) and
+    counts calls that overlapped another: such a test is only right if called one at a time."""
+
+    def __init__(self, robot):
+        self.fk = robot.get_global_link_position_function(EE)
+        self.buffer = None
+        self.inside = self.overlapped = 0
+
+    def __call__(self, x, p):
+        self.inside += 1
+        self.overlapped += self.inside > 1
+        self.buffer = np.array([np.asarray(self.fk(q)).ravel() for q in x])
+        time.sleep(0.005)  # another thread's call, if let in now, overwrites the buffer
+        reached = np.linalg.norm(self.buffer - p[:, :3], axis=1) < 1e-4
+        self.inside -= 1
+        return reached
+
+
+def test_threads_call_accept_one_chunk_at_a_time(pose_ik):
+    robot, opt = pose_ik
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", SQP, fast=True)
+    params, seeds, _ = ik_batch(robot, 40, seed=3)
+    serial = solver.solve_batch(params, seeds, engine="serial", chunk_size=5, accept=Overlaps(robot))
+    accept = Overlaps(robot)
+    with optas.batch.Threads(2) as th:
+        threaded = solver.solve_batch(params, seeds, engine=th, chunk_size=5, accept=accept)
+    assert accept.overlapped == 0
+    assert serial.success.sum() >= 30  # the test accepts real answers
+    np.testing.assert_array_equal(threaded.success, serial.success)
+    np.testing.assert_array_equal(threaded.x, serial.x)
+
+
 # ----------------------------------------------------------------------------- faults, Ray and Dask
 
 
@@ -244,7 +277,7 @@ def check_crash_once(result, a, crash_dir):
 def check_crash_always(result, a):
     assert result.status[7] == optas.batch.WORKER_CRASHED and not result.success[7]
     others = np.arange(12) != 7
-    assert result.success[others].all()
+    assert result.success[others].all(), [(i, result.status[i]) for i in np.flatnonzero(~result.success)]
     np.testing.assert_allclose(result.stack("m/y")[others], np.c_[a, 2 * a][others], atol=1e-6)
 
 
@@ -256,6 +289,8 @@ def test_processes_survive_a_killed_worker_and_isolate_an_entry_that_always_kill
         a2 = a.copy()
         a2[7] = CRASH_ALWAYS
         check_crash_always(solver.solve_batch({"a": a2}, engine=engine, chunk_size=3), a2)
+        # entries of their own, in flight beside the crashing one when it kills the pool: never blamed
+        check_crash_always(solver.solve_batch({"a": a2}, engine=engine, chunk_size=1), a2)
 
 
 @pytest.fixture(scope="module")
@@ -287,6 +322,7 @@ def test_ray_builds_once_per_worker_and_survives_killed_workers(ray_engine, pose
     check_crash_once(crashing.solve_batch({"a": a}, engine=engine, chunk_size=3), a, crash)
     a[7] = CRASH_ALWAYS
     check_crash_always(crashing.solve_batch({"a": a}, engine=engine, chunk_size=3), a)
+    check_spec_asked_for(engine, range(engine.workers), offset=1.0)
 
 
 def test_dask_builds_once_per_worker_and_survives_a_killed_worker(crash_dir, pose_ik):
@@ -303,9 +339,58 @@ def test_dask_builds_once_per_worker_and_survives_a_killed_worker(crash_dir, pos
         assert sum(first.stats["builds_per_worker"].values()) == len(first.stats["builds_per_worker"]) <= 2
         crashing = CrashingSolver(target_problem()).setup("sqpmethod", SQP)
         a = crash_batch()
-        result = crashing.solve_batch({"a": a}, engine=engine, chunk_size=3)
-        assert (crash_dir / f"crashed-{CRASH_ONCE}").exists() and result.success.all()
-        np.testing.assert_allclose(result.stack("m/y"), np.c_[a, 2 * a], atol=1e-6)
+        check_crash_once(crashing.solve_batch({"a": a}, engine=engine, chunk_size=3), a, crash_dir)
+        a[7] = CRASH_ALWAYS
+        check_crash_always(crashing.solve_batch({"a": a}, engine=engine, chunk_size=3), a)
+        # the nanny restarts the killed workers: the engine places actors on them again
+        deadline = time.monotonic() + 30
+        while len([a for a in client.nthreads() if a not in engine._dead]) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        again = solver.solve_batch(params, seeds, engine=engine, chunk_size=2)
+        np.testing.assert_array_equal(again.x, first.x)
+        assert len(engine._actors) == 2
+        check_spec_asked_for(engine, engine._actors, offset=2.0)
+
+
+def test_dask_workers_of_two_threads_solve_in_both_with_a_solver_each(pose_ik):
+    from distributed import Client, LocalCluster
+
+    robot, opt = pose_ik
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", SQP, fast=True)
+    params, seeds, _ = ik_batch(robot, 12, seed=3)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client, optas.batch.Dask(client) as engine:
+        result = solver.solve_batch(params, seeds, engine=engine, chunk_size=1)
+        (worker,) = result.stats["builds_per_worker"]
+        # each of the worker's threads ran chunks on a solver of its own
+        assert result.stats["workers"] == 2 and result.stats["builds_per_worker"][worker] == 2
+    np.testing.assert_array_equal(result.x, one_by_one(solver, params, seeds)[0])
+
+
+def check_spec_asked_for(engine, places, offset: float = 0.0):
+    """The engines send a spec until each worker has built it; a worker wrongly believed to have it
+    (a new one in a dead one's place) gets the task again with the spec."""
+    from optas.batch.spec import digest_of
+
+    b = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
+    y = b.get_model_state("m", 0)
+    a = b.add_parameter("a")
+    b.add_cost_term("c", optas.sumsqr(y - optas.vertcat(a, 2 * a + offset)))  # a spec no worker has seen
+    solver = optas.CasADiSolver(b.build()).setup("sqpmethod", SQP)
+    engine._holders[digest_of(solver.spec().to_bytes())] = set(places)  # believed built everywhere
+    values = np.linspace(-2, 2, 8)
+    result = solver.solve_batch({"a": values}, engine=engine, chunk_size=2)
+    assert result.success.all() and result.stats["retries"] == 0
+    np.testing.assert_allclose(result.stack("m/y"), np.c_[values, 2 * values + offset], atol=1e-6)
+
+
+def test_a_worker_without_the_spec_asks_for_it():
+    from optas.batch.spec import SpecMissing, worker_solver
+
+    with pytest.raises(SpecMissing):
+        worker_solver(None, "no-such-digest")
+    with optas.batch.Processes(2) as engine:
+        check_spec_asked_for(engine, ["worker a", "worker b"])
 
 
 # ----------------------------------------------------------------------------- progress and stats

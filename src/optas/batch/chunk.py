@@ -2,8 +2,8 @@
 
 Every engine ends here, in the caller's process (serial, threads) or in a
 worker (processes, Ray, Dask). An entry is exactly ``reset_parameters`` +
-``reset_initial_seed`` + ``solve()`` on the solver; with threads, the chunk is
-one call of CasADi's thread map over the native batch function
+``reset_initial_seed`` + ``solve()`` on the solver; where the plugin allows,
+the chunk is one call of CasADi's map over the native batch function
 (:mod:`optas.batch.native`) and only the entries it could not confirm are
 solved one by one. Fresh multi-start seeds depend only on the entry's index,
 the round and the batch's seed, so a retried chunk gives the same answers.
@@ -12,8 +12,8 @@ the round and the batch's seed, so a retried chunk gives the same answers.
 from __future__ import annotations
 
 import contextlib
-from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional, Sequence
+import pickle
+from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
 
 import numpy as np
 
@@ -23,8 +23,6 @@ if TYPE_CHECKING:
 
 #: a further test of solved entries: (x, p) → bools (see Solver.solve_batch)
 Accept = Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]]
-#: () → more solvers of the same spec, for the entries solved alone (see solve_entries)
-Helpers = Optional[Callable[[], Sequence["Solver"]]]
 
 
 class ChunkResult(NamedTuple):
@@ -55,16 +53,12 @@ UNCONFIRMED = "not confirmed by the batch map"
 
 
 def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optional[NativeBatch] = None,
-                  accept: Accept = None, alone: bool = True, mapped: bool = True,
-                  helpers: Helpers = None) -> ChunkResult:
+                  accept: Accept = None, alone: bool = True, mapped: bool = True) -> ChunkResult:
     """Solve each row of ``P`` from the same row of ``X0`` (``native``: a mapped batch function;
     ``accept``: a further test of the solved ones, see :meth:`Solver.solve_batch`).
 
     ``alone``: solve the entries the map could not confirm again one by one, through the solver's own
     path (else they are failed, :data:`UNCONFIRMED`); ``mapped=False``: solve every entry alone.
-    ``helpers``: gives solvers built from ``solver``'s spec (the threads engine's, made when first
-    needed), which solve a share of those entries at once, in threads of their own (CasADi releases
-    the GIL inside its calls).
     """
     n = P.shape[0]
     x = np.empty((n, solver.opt.nx))
@@ -85,15 +79,7 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
             for i in todo:
                 status[i] = UNCONFIRMED
             todo = todo[:0]
-    out = (x, success, status, iterations, violation)
-    solvers = [solver, *helpers()] if helpers is not None and len(todo) > 1 else [solver]
-    if len(solvers) == 1:
-        _solve_alone(solver, P, X0, todo, native, out)
-    else:  # entry k goes to solver k mod m: the rejected entries' costs are spread alike
-        with ThreadPoolExecutor(len(solvers)) as pool:
-            for f in [pool.submit(_solve_alone, s, P, X0, todo[k::len(solvers)], native, out)
-                      for k, s in enumerate(solvers)]:
-                f.result()
+    _solve_alone(solver, P, X0, todo, native, (x, success, status, iterations, violation))
     if accept is not None and success.any():
         rejected = success & ~np.asarray(accept(x, P), dtype=bool).ravel()
         for i in np.flatnonzero(rejected):
@@ -148,7 +134,7 @@ def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarr
 
 def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
                 native: Optional[NativeBatch] = None, worker: str = "", built: bool = False,
-                accept: Accept = None, helpers: Helpers = None) -> ChunkResult:
+                accept: Accept = None) -> ChunkResult:
     """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
     of restarts for the failed ones; a restart's answer replaces the entry's when it solves.
 
@@ -157,7 +143,7 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
     from their own seed at the end (their answer and status then are exactly ``solve()``'s); a
     restart's rejected entries are just failed, as the next round restarts them.
     """
-    result = solve_entries(solver, P, X0, native, accept, alone=not multistart, helpers=helpers)
+    result = solve_entries(solver, P, X0, native, accept, alone=not multistart)
     restarts = 0
     for round_ in range(1, multistart + 1):
         failed = np.flatnonzero(~result.success)
@@ -175,20 +161,29 @@ def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multi
                 result.max_violation[i] = again.max_violation[j]
     unsolved = np.array([i for i, words in enumerate(result.status) if words == UNCONFIRMED], dtype=int)
     if unsolved.size:
-        final = solve_entries(solver, P[unsolved], X0[unsolved], native, accept, mapped=False, helpers=helpers)
+        final = solve_entries(solver, P[unsolved], X0[unsolved], native, accept, mapped=False)
         for j, i in enumerate(unsolved):
             result.x[i], result.success[i], result.status[i] = final.x[j], final.success[j], final.status[j]
             result.iterations[i], result.max_violation[i] = final.iterations[j], final.max_violation[j]
     return result._replace(start=start, restarts=restarts, worker=worker, built=built)
 
 
-def worker_solve(data: bytes, digest: str, start: int, P: np.ndarray, X0: np.ndarray, multistart: int,
-                 seed: int, accept: Accept = None) -> ChunkResult:
-    """A chunk solved in a worker process, with the solver of pickled spec ``data`` (built once there)."""
+def pack_task(digest: str, start: int, P: np.ndarray, X0: np.ndarray, multistart: int, seed: int,
+              accept: Accept = None) -> bytes:
+    """A chunk's task as one pickle (one argument for the engine to move: Ray serialises each argument on
+    its own, at about 40 µs apiece)."""
+    return pickle.dumps((digest, start, P, X0, multistart, seed, accept), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def solve_task(task: bytes, data: Optional[bytes]) -> bytes:
+    """A :func:`pack_task` chunk solved in a worker process with the solver of pickled spec ``data`` (built
+    once there; ``None`` when the worker is known to have it), its :class:`ChunkResult` pickled."""
     from .native import serial_native
     from .spec import worker_id, worker_solver
 
+    digest, start, P, X0, multistart, seed, accept = pickle.loads(task)
     solver, built = worker_solver(data, digest)
     # the serial engine's map, so that a worker's answers are the serial engine's
-    return solve_chunk(solver, start, P, X0, multistart, seed, native=serial_native(solver), worker=worker_id(),
-                       built=built, accept=accept)
+    result = solve_chunk(solver, start, P, X0, multistart, seed, native=serial_native(solver), worker=worker_id(),
+                         built=built, accept=accept)
+    return pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)

@@ -1,8 +1,9 @@
 """Where a batch runs: existing engines only, each behind the same two-method face.
 
 * :class:`Serial` — this process, entry after entry, on the caller's solver.
-* :class:`Threads` — this process, CasADi's thread map over the native batch
-  function (:mod:`optas.batch.native`); for plugins tested thread-safe here.
+* :class:`Threads` — this process, a thread per core, each solving whole chunks as the
+  serial engine does (one native call of CasADi's map per chunk, :mod:`optas.batch.native`) on
+  a solver of its own; for plugins tested thread-safe here.
 * :class:`Processes` — a loky process pool on this machine.
 * :class:`Ray` — Ray actors, one per worker (the running Ray, or ``ray.init()``).
 * :class:`Dask` — a ``distributed.Client``'s workers.
@@ -14,24 +15,29 @@ build it once and keep it by its digest.
 
 Faults (processes, Ray, Dask): a chunk whose worker died is tried again, up to
 :data:`TRIES` times, then split into single entries run one at a time; a
-single entry whose worker dies :data:`TRIES` times alone comes back failed,
-``"worker crashed"``. Results are assembled by chunk start, so a retry can
-never put an answer in the wrong place.
+single entry that lost its worker runs alone from then on (a task queued
+behind a crashing one dies with it), and comes back failed, ``"worker
+crashed"``, when its worker died :data:`TRIES` times. A task that never ran (an
+actor restarting) is sent again without counting. Results are assembled by
+chunk start, so a retry can never put an answer in the wrong place.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
+import queue
+import threading
+import time
 from collections import deque
-from typing import TYPE_CHECKING, Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 from ..exceptions import SolverNotAvailableError
-from .chunk import ChunkResult, solve_chunk, worker_solve
-
-if TYPE_CHECKING:
-    from .native import NativeBatch
+from .chunk import ChunkResult, pack_task, solve_chunk, solve_task
+from .spec import SpecMissing
 
 #: tries of a chunk (and then of each single entry of it) before giving up on it
 TRIES = 3
@@ -86,23 +92,9 @@ class Engine:
         return f"{type(self).__name__}(workers={self.workers})"
 
 
-def _solve_here(job: Job, native: Optional[NativeBatch], twins: Optional["_Twins"] = None) -> List[ChunkResult]:
-    """Every chunk of ``job`` in this process, on the caller's solver (``native``: its batch function;
-    ``twins``: solvers of the same spec for the entries solved alone, in threads)."""
-    out = []
-    for start, P, X0 in job.chunks:
-        built = twins.built if twins is not None else 0
-        result = solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native, worker="local",
-                             accept=job.accept, helpers=twins.get if twins is not None else None)
-        out.append(result._replace(built=twins is not None and twins.built > built))
-        job.done(P.shape[0])
-    return out
-
-
 class _Twins:
     """``count`` solvers built from a solver's spec, kept on that solver (made on first use, again after
-    its next ``setup``): the threads engine solves the entries its map rejected on them and on the
-    solver itself at once."""
+    its next ``setup``): the threads engine's other threads solve on them."""
 
     def __init__(self, solver: Any, count: int):
         self.solver, self.count, self.built = solver, count, 0
@@ -135,92 +127,170 @@ class Serial(Engine):
         from .native import serial_native
 
         native = serial_native(job.solver)
-        return _solve_here(job, native)
+        out = []
+        for start, P, X0 in job.chunks:
+            out.append(solve_chunk(job.solver, start, P, X0, job.multistart, job.seed, native=native,
+                                   worker="local", accept=job.accept))
+            job.done(P.shape[0])
+        return out
 
 
 class Threads(Engine):
-    """CasADi's thread map over the native batch function, ``workers`` threads, in this process.
+    """``workers`` threads in this process, each solving whole chunks as the serial engine does, on a
+    solver of its own: the caller's, and ``workers − 1`` twins built from its spec (once, kept on the
+    solver; counted in the batch's ``builds_per_worker``). CasADi releases the GIL inside its calls.
 
-    The native function of each solver is built once and kept (warm) by this engine. The entries
-    the map rejects are solved alone (for the plugin's own words) on the solver and on
-    ``workers − 1`` twins built from its spec (once, kept on the solver; counted in the batch's
-    ``builds_per_worker``), in as many threads.
+    Only for plugins tested to give bit-identical answers that way
+    (:func:`~optas.batch.native.thread_safety`); the answers are the serial engine's, bit for bit.
+    The caller's ``accept`` is called by one thread at a time, as the serial engine calls it.
+    A chunk goes to the next free thread, so a chunk of hard entries (and the entries its map
+    rejected, solved again alone) holds up one thread only: on the 4000 pose-IK targets of the
+    benchmark, 1.9× serial at chunks of 256, where one CasADi thread map over each chunk, with its
+    rejected entries solved after it, gave 1.55×.
     """
 
     name = "threads"
 
-    def __init__(self, workers: Optional[int] = None):
-        super().__init__(workers)
-        self._natives: Dict[int, NativeBatch] = {}
-
     def run(self, job: Job) -> List[ChunkResult]:
-        from .native import NativeBatch
+        from .native import serial_native, thread_safety
 
-        key = id(job.solver)
-        native = self._natives.get(key)
-        if native is None or not native.is_for(job.solver):
-            native = NativeBatch(job.solver, self.workers)
-            self._natives[key] = native
-        return _solve_here(job, native, _Twins(job.solver, self.workers - 1) if self.workers > 1 else None)
+        reason = thread_safety(job.solver)
+        if reason is not None:
+            raise ValueError(f"threads engine: {reason}; use engine='processes'")
+        twins = _Twins(job.solver, self.workers - 1)
+        free: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
+        for solver in [job.solver, *(twins.get() if self.workers > 1 else [])]:
+            free.put(solver)
+        progress = threading.Lock()
+        accept = _one_at_a_time(job.accept)
 
-    def close(self) -> None:
-        self._natives.clear()
+        def solve(chunk: Tuple[int, np.ndarray, np.ndarray]) -> ChunkResult:
+            start, P, X0 = chunk
+            solver = free.get()
+            try:
+                result = solve_chunk(solver, start, P, X0, job.multistart, job.seed, native=serial_native(solver),
+                                     worker="local", accept=accept)
+            finally:
+                free.put(solver)
+            with progress:
+                job.done(P.shape[0])
+            return result
+
+        with ThreadPoolExecutor(self.workers) as pool:
+            out = list(pool.map(solve, job.chunks))
+        if out and twins.built:
+            out[0] = out[0]._replace(built=True)
+        return out
+
+
+def _one_at_a_time(accept: Optional[Callable]) -> Optional[Callable]:
+    """``accept`` behind a lock: the caller's test is written for one caller (it may keep buffers)."""
+    if accept is None:
+        return None
+    lock = threading.Lock()
+
+    def locked(x: np.ndarray, p: np.ndarray) -> Any:
+        with lock:
+            return accept(x, p)
+
+    return locked
 
 
 class _Distributed(Engine):
-    """What the process, Ray and Dask engines share: submitting chunks, retries, isolation of crashes.
+    """What the process, Ray and Dask engines share: submitting chunks, retries, isolation of crashes,
+    and a spec sent to a worker only until the worker is known to have built it.
 
-    A subclass gives :meth:`_submit` (a chunk → a handle), :meth:`_wait` (handles → the finished
-    ones) and :meth:`_result` (a handle → its ChunkResult, raising :class:`WorkerLost` when the
-    worker died).
+    A subclass gives :meth:`_submit` (a packed task → a handle), :meth:`_wait` (handles → the finished
+    ones) and :meth:`_result` (a handle and its place → its ChunkResult, raising :class:`WorkerLost` when the
+    worker died, :class:`NotRun` when the task never ran and :class:`~optas.batch.spec.SpecMissing` when the
+    worker lacked the spec).
     """
+
+    def __init__(self, workers: Optional[int] = None):
+        super().__init__(workers)
+        #: spec digest → the places (a worker, an actor) known to have built it
+        self._holders: Dict[str, set] = {}
+        #: running handle → (place, digest)
+        self._where: Dict[object, Tuple[Any, str]] = {}
 
     def run(self, job: Job) -> List[ChunkResult]:
         data, digest = job.spec()
-        self._prepare(data, digest)
-        queue: Deque[Tuple[int, np.ndarray, np.ndarray, int]] = deque((s, P, X, 0) for s, P, X in job.chunks)
-        suspects: Deque[Tuple[int, np.ndarray, np.ndarray, int]] = deque()
-        running: Dict[object, Tuple[int, np.ndarray, np.ndarray, int]] = {}
+        self._begin(job)
+        Chunk = Tuple[int, np.ndarray, np.ndarray, int]
+        queue: Deque[Chunk] = deque((s, P, X, 0) for s, P, X in job.chunks)
+        suspects: Deque[Chunk] = deque()
+        running: Dict[object, Tuple[Chunk, Deque[Chunk]]] = {}  # handle → (chunk, the line it came from)
         out: List[ChunkResult] = []
+
+        def submit(line: Deque[Chunk]) -> None:
+            chunk = line.popleft()
+            start, P, X0, _ = chunk
+            task = pack_task(digest, start, P, X0, job.multistart, job.seed, job.accept)
+            running[self._submit(task, data, digest)] = (chunk, line)
+
         while queue or suspects or running:
             # A suspect (a single entry that may kill its worker) runs alone, so that a crash is its own.
             if suspects and not running:
-                chunk = suspects.popleft()
-                running[self._submit(data, digest, chunk, job)] = chunk
-            while queue and not suspects and len(running) < self._slots():
-                chunk = queue.popleft()
-                running[self._submit(data, digest, chunk, job)] = chunk
+                submit(suspects)
+            while queue and not suspects and self._free(len(running)):
+                submit(queue)
             for handle in self._wait(list(running)):
-                start, P, X0, tries = running.pop(handle)
+                chunk, line = running.pop(handle)
+                start, P, X0, tries = chunk
+                place, _ = self._where.pop(handle)
                 try:
-                    result = self._result(handle)
+                    result = self._result(handle, place)
+                except SpecMissing:  # a new or restarted worker: the same task again, with the spec
+                    self._forget(place)
+                    line.appendleft(chunk)
+                    continue
+                except NotRun:  # sent again, not a retry: nothing ran
+                    line.appendleft(chunk)
+                    continue
                 except WorkerLost:
+                    self._forget(place)
                     self.retries += 1
                     if tries + 1 < TRIES:
-                        (suspects if P.shape[0] == 1 and tries > 0 else queue).append((start, P, X0, tries + 1))
+                        # a single entry runs alone from now on: a task queued behind a crashing one dies
+                        # with it, and an entry must only be blamed for its own crashes
+                        (suspects if P.shape[0] == 1 else queue).append((start, P, X0, tries + 1))
                     elif P.shape[0] > 1:  # split: each entry alone, one at a time
                         suspects.extend((start + i, P[i:i + 1], X0[i:i + 1], 0) for i in range(P.shape[0]))
                     else:
                         out.append(_crashed(start, X0))
                         job.done(1)
                     continue
+                self._holders.setdefault(digest, set()).add(self._place_of(place, result))
                 out.append(result)
                 job.done(P.shape[0])
         return out
 
-    def _slots(self) -> int:
-        return 2 * self.workers  # one running and one queued per worker keeps every worker busy
+    def _begin(self, job: Job) -> None:
+        """Called before a batch's first chunk is submitted."""
 
-    def _prepare(self, data: bytes, digest: str) -> None:
-        """Make ``data`` available to the workers (once per spec)."""
+    def _free(self, running: int) -> bool:
+        """Whether another chunk may be submitted now (``running`` are in flight)."""
+        return running < 2 * self.workers  # one running and one queued per worker keeps every worker busy
 
-    def _submit(self, data: bytes, digest: str, chunk: tuple, job: Job) -> Any:
+    def _needs_spec(self, place: Any, digest: str) -> bool:
+        return place not in self._holders.get(digest, ())
+
+    def _place_of(self, place: Any, result: ChunkResult) -> Any:
+        """Where ``result`` was solved, as :meth:`_needs_spec` is asked about it."""
+        return place
+
+    def _forget(self, place: Any) -> None:
+        """``place`` lost its solvers (it died, or a new worker took its place)."""
+        for holders in self._holders.values():
+            holders.discard(place)
+
+    def _submit(self, task: bytes, data: bytes, digest: str) -> Any:
         raise NotImplementedError
 
     def _wait(self, handles: list) -> list:
         raise NotImplementedError
 
-    def _result(self, handle: Any) -> ChunkResult:
+    def _result(self, handle: Any, place: Any) -> ChunkResult:
         raise NotImplementedError
 
 
@@ -239,6 +309,11 @@ class WorkerLost(Exception):
     """The worker running a chunk died (killed, out of memory, a crash in native code)."""
 
 
+class NotRun(Exception):
+    """A chunk's task never ran: its worker was not ready (Ray refuses calls to an actor while it
+    restarts). The engine sends it again; no retry is counted."""
+
+
 def _crashed(start: int, X0: np.ndarray) -> ChunkResult:
     n = X0.shape[0]
     return ChunkResult(start, X0.copy(), np.zeros(n, dtype=bool), [WORKER_CRASHED] * n, np.full(n, -1),
@@ -246,9 +321,14 @@ def _crashed(start: int, X0: np.ndarray) -> ChunkResult:
 
 
 class Processes(_Distributed):
-    """A loky process pool of ``workers`` processes on this machine."""
+    """A loky process pool of ``workers`` processes on this machine.
+
+    A task goes to whichever worker is free, so the spec travels with every task until each of the
+    pool's workers has answered one (then a task is its chunk alone).
+    """
 
     name = "processes"
+    _ANY = "any worker"
 
     def __init__(self, workers: Optional[int] = None):
         super().__init__(workers)
@@ -262,9 +342,19 @@ class Processes(_Distributed):
         self._executor = get_reusable_executor(max_workers=self.workers, timeout=600)
         return self._executor
 
-    def _submit(self, data, digest, chunk, job):
-        start, P, X0, _ = chunk
-        return self._pool().submit(worker_solve, data, digest, start, P, X0, job.multistart, job.seed, job.accept)
+    def _needs_spec(self, place, digest):
+        return len(self._holders.get(digest, ())) < self.workers
+
+    def _place_of(self, place, result):
+        return result.worker
+
+    def _forget(self, place):
+        self._holders.clear()  # a worker died or is new: loky replaced the pool, or will
+
+    def _submit(self, task, data, digest):
+        handle = self._pool().submit(solve_task, task, data if self._needs_spec(None, digest) else None)
+        self._where[handle] = (self._ANY, digest)
+        return handle
 
     def _wait(self, handles):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -272,13 +362,13 @@ class Processes(_Distributed):
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
         return list(done)
 
-    def _result(self, handle):
+    def _result(self, handle, place):
         from concurrent.futures.process import BrokenProcessPool
 
         from loky.process_executor import TerminatedWorkerError
 
         try:
-            return handle.result()
+            return pickle.loads(handle.result())
         except (TerminatedWorkerError, BrokenProcessPool) as e:
             raise WorkerLost(str(e)) from None
 
@@ -286,6 +376,12 @@ class Processes(_Distributed):
         if self._executor is not None:
             self._executor.shutdown(wait=True, kill_workers=True)
             self._executor = None
+
+
+#: how Ray says it refused a call because the actor is restarting (the call did not run)
+RAY_RESTARTING = "The actor is restarting"
+#: seconds a restarting actor is given before it is called again (a restart took about 2 s here)
+RAY_RESTART_PAUSE = 0.25
 
 
 class Ray(_Distributed):
@@ -308,23 +404,21 @@ class Ray(_Distributed):
         super().__init__(workers or int(ray.cluster_resources().get("CPU", 1)))
         actor = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=0)(_RayWorker)
         self._actors = [actor.remote() for _ in range(self.workers)]
-        self._busy: Dict[object, int] = {}
-        self._load = [0] * self.workers
-        self._data_refs: Dict[str, object] = {}
+        self._load = {k: 0 for k in range(self.workers)}
+        #: actor → when to try it again (it refused a call while restarting)
+        self._resting: Dict[int, float] = {}
 
-    def _prepare(self, data, digest):
-        import ray
-
-        if digest not in self._data_refs:
-            self._data_refs[digest] = ray.put(data)  # once into the object store; actors read it there
-
-    def _submit(self, data, digest, chunk, job):
-        start, P, X0, _ = chunk
-        k = int(np.argmin(self._load))
+    def _submit(self, task, data, digest):
+        now = time.monotonic()
+        ready = [k for k in self._load if self._resting.get(k, 0.0) <= now]
+        if not ready:  # every actor is restarting: wait for the first to be due
+            time.sleep(max(0.0, min(self._resting.values()) - now))
+            ready = list(self._load)
+        k = min(ready, key=self._load.__getitem__)
+        self._resting.pop(k, None)
         self._load[k] += 1
-        ref = self._actors[k].solve.remote(self._data_refs[digest], digest, start, P, X0, job.multistart, job.seed,
-                                           job.accept)
-        self._busy[ref] = k
+        ref = self._actors[k].solve.remote(task, data if self._needs_spec(k, digest) else None)
+        self._where[ref] = (k, digest)
         return ref
 
     def _wait(self, handles):
@@ -333,12 +427,17 @@ class Ray(_Distributed):
         done, _ = ray.wait(handles, num_returns=1)
         return done
 
-    def _result(self, handle):
+    def _result(self, handle, place):
         import ray
 
-        self._load[self._busy.pop(handle)] -= 1
+        self._load[place] -= 1
         try:
-            return ray.get(handle)
+            return pickle.loads(ray.get(handle))
+        except ray.exceptions.ActorUnavailableError as e:
+            if RAY_RESTARTING in str(e):  # refused, not run: that actor is left alone for a moment
+                self._resting[place] = time.monotonic() + RAY_RESTART_PAUSE
+                raise NotRun(str(e)) from None
+            raise WorkerLost(str(e)) from None
         except (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError) as e:
             raise WorkerLost(str(e)) from None
 
@@ -355,16 +454,39 @@ class Ray(_Distributed):
 class _RayWorker:
     """A Ray actor: solves chunks with the solvers it built (kept by spec digest)."""
 
-    def solve(self, data, digest, start, P, X0, multistart, seed, accept):
-        return worker_solve(data, digest, start, P, X0, multistart, seed, accept)
+    def solve(self, task: bytes, data: Optional[bytes]) -> bytes:
+        return solve_task(task, data)
+
+
+class _DaskWorker:
+    """A Dask actor, one per worker: solves chunks with the solvers it built. ``threaded``: in the
+    worker's own threads (plugins tested thread-safe, one solver per thread), else in the actor's one
+    thread. Calls go from the client to the worker directly, not through the scheduler."""
+
+    async def solve(self, task: bytes, data: Optional[bytes], threaded: bool) -> bytes:
+        import asyncio
+
+        from distributed import get_worker
+
+        executor = get_worker().executors["default" if threaded else "actor"]
+        return await asyncio.get_running_loop().run_in_executor(executor, solve_task, task, data)
+
+
+#: seconds the Dask engine waits for a worker when every worker it had died
+LOST_CLUSTER_WAIT = 60.0
+#: how Dask says an actor's worker is gone (its calls raise these, with these words)
+_DASK_LOST = ("Actor's worker", "Worker holding Actor was lost")
 
 
 class Dask(_Distributed):
     """The workers of a ``distributed.Client`` (a real cluster, or with ``client=None`` a
     LocalCluster of one single-threaded process per core that this engine starts and closes).
 
-    Dask itself moves a task off a worker that died (up to its ``allowed-failures``); what
-    still fails comes back here as a lost worker.
+    Chunks go to one actor per worker (:class:`_DaskWorker`), called directly: Dask's scheduler
+    places the actors and watches the workers, but no task passes through it (a task through the
+    scheduler cost 4–10 ms here, an actor call about 1 ms). A worker that died takes its actor
+    with it; its chunks are tried again on the others, and a new actor is placed on the worker
+    that takes its place (Dask's nanny restarts it).
     """
 
     name = "dask"
@@ -380,36 +502,118 @@ class Dask(_Distributed):
             client = Client(cluster)
             self._own = cluster
         self.client = client
-        super().__init__(max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())))
-        self._data: Dict[str, object] = {}
+        #: worker address → (the actor's future, the actor, threads it may use)
+        self._actors: Dict[str, Tuple[Any, Any, int]] = {}
+        self._load: Dict[str, int] = {}
+        self._threaded = False
+        self._synced = 0.0
+        self._dead: set = set()
+        self._placed = 0
+        self._outcomes: Dict[Any, Tuple[bool, Any]] = {}
+        super().__init__(max(1, sum(client.nthreads().values())))
 
-    def _prepare(self, data, digest):
-        if digest not in self._data:
-            self._data[digest] = self.client.scatter(data, broadcast=True)
+    def _begin(self, job):
+        from .native import thread_safety
 
-    def _submit(self, data, digest, chunk, job):
-        start, P, X0, _ = chunk
-        return self.client.submit(worker_solve, self._data[digest], digest, start, P, X0, job.multistart, job.seed,
-                                  job.accept, pure=False, retries=0)
+        threaded = thread_safety(job.solver) is None
+        if threaded != self._threaded:
+            self._threaded = threaded
+            self._synced = 0.0
+        self._sync()
+
+    def _sync(self) -> None:
+        """One actor on every live worker, none on a gone one (a worker whose actor was lost is gone
+        for good: the nanny starts a new one at a new address)."""
+        live = {a: n for a, n in self.client.nthreads().items() if a not in self._dead}
+        for addr in [a for a in self._actors if a not in live]:
+            self._drop(addr)
+        fresh = {addr: self.client.submit(_DaskWorker, actor=True, workers=[addr], allow_other_workers=False,
+                                          pure=False) for addr in live if addr not in self._actors}
+        for addr, future in fresh.items():
+            try:
+                actor = future.result(timeout=10)
+            except Exception:  # the worker went away meanwhile: placed at a later sync
+                future.release()
+                continue
+            self._actors[addr] = (future, actor, live[addr] if self._threaded else 1)
+            self._load[addr] = 0
+        self.workers = max(1, sum(slots for _, _, slots in self._actors.values()))
+        self._placed = max(self._placed, len(self._actors))  # the most actors this engine has had at once
+        self._synced = time.monotonic()
+
+    def _drop(self, addr: str) -> None:
+        future, _, _ = self._actors.pop(addr)
+        self._load.pop(addr, None)
+        self._forget(addr)
+        future.release()
+
+    def _free(self, running):
+        # after a worker died, look for the one the nanny starts in its place (at most twice a second:
+        # asking the scheduler is a round trip)
+        if self._dead and len(self._actors) < self._placed and time.monotonic() - self._synced > 0.5:
+            self._sync()
+        return running < 2 * self.workers
+
+    def _ensure_actors(self) -> None:
+        """Wait for the nanny's new workers when every worker this engine had died."""
+        deadline = time.monotonic() + LOST_CLUSTER_WAIT
+        while not self._actors:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no Dask worker came back within {LOST_CLUSTER_WAIT:.0f} s to place an actor on")
+            time.sleep(0.1)
+            self._sync()
+
+    def _submit(self, task, data, digest):
+        self._ensure_actors()
+        addr = min(self._load, key=lambda a: self._load[a] / self._actors[a][2])  # the most room per thread
+        self._load[addr] += 1
+        _, actor, _ = self._actors[addr]
+        handle = actor.solve(task, data if self._needs_spec(addr, digest) else None, self._threaded)
+        self._where[handle] = (addr, digest)
+        return handle
 
     def _wait(self, handles):
-        from distributed import wait
+        import asyncio
 
-        done, _ = wait(handles, return_when="FIRST_COMPLETED")
-        return list(done)
+        async def settled(handle):
+            try:
+                return True, await handle
+            except BaseException as e:  # noqa: B036 - a lost worker's words, read by _result
+                return False, e
 
-    def _result(self, handle):
-        from distributed.scheduler import KilledWorker
+        async def first():
+            # on the client's event loop, where the answers arrive: one hand-over per wait, the
+            # outcomes read here too (reading each through its future is another)
+            if not any(h.done() for h in handles):
+                waiting = [asyncio.ensure_future(settled(h)) for h in handles]
+                await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
+                for w in waiting:
+                    w.cancel()
+            done = [h for h in handles if h.done()]
+            for h in done:
+                self._outcomes[h] = await settled(h)
+            return done
 
-        try:
-            return handle.result()
-        except KilledWorker as e:
-            raise WorkerLost(str(e)) from None
-        finally:
-            handle.release()
+        return self.client.sync(first)
+
+    def _result(self, handle, place):
+        addr = place
+        if addr in self._load:
+            self._load[addr] -= 1
+        ok, value = self._outcomes.pop(handle)
+        if ok:
+            return pickle.loads(value)
+        if isinstance(value, (OSError, RuntimeError)) and (
+                any(words in str(value) for words in _DASK_LOST) or type(value).__name__ == "CommClosedError"):
+            self._dead.add(addr)
+            if addr in self._actors:
+                self._drop(addr)
+            raise WorkerLost(str(value)) from None
+        raise value
 
     def close(self) -> None:
-        self._data.clear()
+        for addr in list(self._actors):
+            self._drop(addr)
         if self._own is not None:  # a client of the caller's stays open
             self.client.close()
             self._own.close()

@@ -15,11 +15,13 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import threading
 from dataclasses import dataclass, field
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
-#: solvers built in this process, by spec digest (a worker keeps them warm between chunks)
-_BUILT: Dict[str, object] = {}
+#: solvers built in this process, by spec digest and thread (a worker keeps them warm between chunks;
+#: a worker of several threads, as Dask's can be, never shares a solver's memory between two of them)
+_BUILT: Dict[Tuple[str, int], object] = {}
 #: how many solvers this process built, by digest (reported in a batch's stats)
 _BUILDS: Dict[str, int] = {}
 
@@ -58,17 +60,31 @@ def digest_of(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:20]
 
 
-def worker_solver(data: bytes, digest: str) -> Tuple[Any, bool]:
-    """The solver of pickled spec ``data`` in this process: built on first use, then reused.
+class SpecMissing(Exception):
+    """A task came without its spec to a worker that has not built it (a new or restarted worker):
+    the engine sends the task again with the spec."""
+
+    def __init__(self, digest: str):
+        super().__init__(digest)
+        self.digest = digest
+
+
+def worker_solver(data: Optional[bytes], digest: str) -> Tuple[Any, bool]:
+    """The solver of pickled spec ``data`` in this thread of this process: built on first use, then
+    reused. ``data`` may be ``None`` once the worker has it (engines send a spec until they know);
+    :class:`SpecMissing` when it has not.
 
     Returns ``(solver, built_now)``.
     """
-    solver = _BUILT.get(digest)
+    key = (digest, threading.get_ident())
+    solver = _BUILT.get(key)
     if solver is not None:
         return solver, False
+    if data is None:
+        raise SpecMissing(digest)
     spec: SolverSpec = pickle.loads(data)
     solver = spec.build()
-    _BUILT[digest] = solver
+    _BUILT[key] = solver
     _BUILDS[digest] = _BUILDS.get(digest, 0) + 1
     return solver, True
 

@@ -333,8 +333,8 @@ class Solver(abc.ABC):
             accept: ``(x, p) → bools``: a further test of solved entries, on the stacked answers and
                 parameters of a chunk (``n×nx``, ``n×np``); an entry it rejects counts as failed (and
                 is restarted). Workers call it, so it must pickle (a module-level function, or a
-                ``functools.partial`` of one). E.g. "the end effector reached its target", where a
-                cost-only IK may converge to a local minimum.
+                ``functools.partial`` of one); within a process, one chunk at a time. E.g. "the end
+                effector reached its target", where a cost-only IK may converge to a local minimum.
 
         Returns:
             :class:`optas.batch.BatchResult`: N result dicts in input order, with ``success``,
