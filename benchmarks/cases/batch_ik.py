@@ -5,9 +5,10 @@ limits, sqpmethod over qrqp with eigen-reflect convexification, the fast path wi
 derivatives), every entry from the middle of the joint ranges. Measured in one run:
 
 * the raw native map (CasADi's serial map over the native batch function: one call, no Python per
-  entry) and the serial engine against it;
-* threads (CasADi's thread map), processes (loky), Ray and Dask with 1 and 2 warm workers, per
-  chunk size, with the solver builds per worker;
+  entry) and the serial engine against it; CasADi's own thread map over the same function (one
+  call, 2 threads) beside the threads engine;
+* threads (a thread per core, whole chunks each), processes (loky), Ray and Dask (actors) with
+  1 and 2 warm workers, per chunk size, with the solver builds per worker;
 * the per-task overhead of each engine (tasks of one trivial entry);
 * TracIK on the same targets, one core, called directly (quaternions computed before the clock);
 * a multi-start data set (entries count as solved only when the pose is reached).
@@ -51,13 +52,23 @@ def _raw_calls(label: str, engine):
     if label == "ray":
         import ray
 
-        remote = ray.remote(num_cpus=0)(_identity)  # the actors hold every CPU
-        return (lambda i: remote.remote(i)), (lambda hs: ray.wait(list(hs), num_returns=1)[0]), ray.get
-    from distributed import wait as dask_wait
-
+        # an actor call, as the engine makes them (the engine's actors hold every CPU)
+        echoes = [ray.remote(num_cpus=0)(_Echo).remote() for _ in range(engine.workers)]
+        ray_calls = iter(range(10 ** 9))
+        return (lambda i: echoes[next(ray_calls) % len(echoes)].echo.remote(i)), \
+            (lambda hs: ray.wait(list(hs), num_returns=1)[0]), ray.get
+    # Dask: an actor call, as the engine makes them (a task through the scheduler costs several times more)
     client = engine.client
-    return (lambda i: client.submit(_identity, i, pure=False)), \
-        (lambda hs: dask_wait(list(hs), return_when="FIRST_COMPLETED")[0]), (lambda f: f.result())
+    actors = [client.submit(_Echo, actor=True, workers=[w], pure=False).result() for w in client.nthreads()]
+    calls = iter(range(10 ** 9))
+    return (lambda i: actors[next(calls) % len(actors)].echo(i)), engine._wait, engine._outcomes.pop
+
+
+class _Echo:
+    """An actor that answers at once (the engine's own round trip)."""
+
+    def echo(self, x):
+        return x
 
 
 def _raw_round_trip(label: str, engine, tasks: int) -> float:
@@ -106,9 +117,11 @@ def main(argv=None) -> int:
     X0 = inputs.stack(solver, seeds, n, parameters=False)
     raw = NativeBatch(solver, 1, parallelization="serial")
     raw.solve(X0[:8], P[:8])  # first call builds the map
+    raw_threads = NativeBatch(solver, 2, parallelization="thread")
+    raw_threads.solve(X0[:8], P[:8])
     # The raw map and the serial engine, interleaved three times (this machine's speed drifts by
     # 10 % from run to run): the medians are compared.
-    t_raws, t_serials, t_agains = [], [], []
+    t_raws, t_serials, t_agains, t_raw_threads = [], [], [], []
 
     def solve_rejected_alone(rejected):
         # what the engines add to the raw map: each entry it rejects solved again through solve()'s own
@@ -126,21 +139,29 @@ def main(argv=None) -> int:
         t_agains.append(t)
         serial, t = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
         t_serials.append(t)
+        _, t = timed(lambda: raw_threads.solve(X0, P))
+        t_raw_threads.append(t)
     t_raw, t_serial = float(np.median(t_raws)), float(np.median(t_serials))
     t_same = t_raw + float(np.median(t_agains))
     report["serial_vs_raw_plus_rejected"] = t_same / t_serial
     report["rejected_by_raw_map"] = int((~confirmed).sum())
     rows.append(("raw native map (one serial call)", n / t_raw, confirmed.mean(), "—"))
     rows.append(("serial engine", n / t_serial, serial.solved_fraction, serial.stats["builds_per_worker"]))
+    t_raw_thread = float(np.median(t_raw_threads))
+    rows.append(("raw native thread map ×2 (one call)", n / t_raw_thread, confirmed.mean(), "—"))
+    report["raw_thread_map_per_s"] = n / t_raw_thread
     report["raw_native_per_s"] = n / t_raw
     report["serial engine"] = {"per_s": n / t_serial, "solved": serial.solved_fraction}
     report["serial_vs_raw"] = t_raw / t_serial
 
     def engine_row(label, engine, chunk=None, **kw):
+        # the serial engine again just before: this machine's speed drifts over a run, so each row is
+        # also compared with a serial run next to it
+        _, t_next = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
         r, t = timed(lambda: solver.solve_batch(data, seeds, engine=engine, chunk_size=chunk, **kw))
         rows.append((label, n / t, r.solved_fraction, r.stats["builds_per_worker"]))
         report[label] = {"per_s": n / t, "solved": r.solved_fraction, "builds": r.stats["builds_per_worker"],
-                         "retries": r.stats["retries"], "chunks": r.stats["chunks"]}
+                         "retries": r.stats["retries"], "chunks": r.stats["chunks"], "vs_serial_next": t_next / t}
         return r, n / t
 
     print(f"serial engine at {100 * report['serial_vs_raw']:.1f} % of the raw native map's speed; "
@@ -192,7 +213,9 @@ def main(argv=None) -> int:
                 # timed() calls each lambda at once, inside this iteration
                 (_, t_tasks) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine=eng, chunk_size=1))  # noqa: B023
                 (_, t_local) = timed(lambda: ts.solve_batch({"a": np.zeros(tasks)}, engine="serial"))  # noqa: B023
+                # worker time lost per task, and the wall time per task of the whole batch
                 report[f"{label} ×{k} per-task overhead ms"] = 1e3 * (t_tasks * k - t_local) / tasks
+                report[f"{label} ×{k} wall per one-entry task ms"] = 1e3 * t_tasks / tasks
                 report[f"{label} ×{k} engine's own round trip ms"] = 1e3 * k * _raw_round_trip(label, eng, tasks)
     ref = D.tracik_on(urdf, robot.get_root_link(), ee, data, seed_q, (lo, up))
     if ref is not None:
@@ -205,7 +228,7 @@ def main(argv=None) -> int:
     print(f"{'configuration':40s} {'solves/s':>9s} {'solved':>7s}  builds per worker")
     for label, rate, frac, builds in rows:
         print(f"{label:40s} {rate:9.0f} {100 * frac:6.1f}%  {builds}")
-    for key in sorted(k for k in report if k.endswith("overhead ms")):
+    for key in sorted(k for k in report if k.endswith(("overhead ms", "task ms", "round trip ms"))):
         print(f"{key:40s} {report[key]:9.2f} ms")
     d = report["dataset"]
     print(f"multi-start data set ({best}, multistart={d['multistart']}, nearest-pose seeds found in "
@@ -218,8 +241,11 @@ def main(argv=None) -> int:
         print(f"  per core: optas {per_core:.0f} targets/s against TracIK's "
               f"{report['tracik_nearest']['per_s']:.0f}/s ({per_core / report['tracik_nearest']['per_s']:.2f}×)")
     serial1 = report["serial engine"]["per_s"]
+    print(f"  raw native thread map ×2: {report['raw_thread_map_per_s'] / report['raw_native_per_s']:.2f}× the raw "
+          f"serial map")
     for key in [k for k in report if isinstance(report[k], dict) and "×2" in k]:
-        print(f"  {key}: {report[key]['per_s'] / serial1:.2f}× serial")
+        print(f"  {key}: {report[key]['per_s'] / serial1:.2f}× serial "
+              f"({report[key]['vs_serial_next']:.2f}× the serial run just before it)")
     # The written estimate: per-core throughput times workers times the measured 2-worker efficiency.
     eff = max((report[k]["per_s"] / (2 * serial1) for k in report if isinstance(report[k], dict) and "×2" in k),
               default=1.0)
