@@ -91,6 +91,8 @@ def main(argv=None) -> int:
     ap.add_argument("--targets", type=int, default=4000)
     ap.add_argument("--quick", action="store_true", help="400 targets, fewer chunk sizes, no Ray/Dask")
     ap.add_argument("--multistart", type=int, default=6)
+    ap.add_argument("--pairs", type=int, default=3,
+                    help="serial/engine runs, alternating, per engine row (the ratio is their median)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     n = 400 if args.quick else args.targets
@@ -155,13 +157,20 @@ def main(argv=None) -> int:
     report["serial_vs_raw"] = t_raw / t_serial
 
     def engine_row(label, engine, chunk=None, **kw):
-        # the serial engine again just before: this machine's speed drifts over a run, so each row is
-        # also compared with a serial run next to it
-        _, t_next = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
-        r, t = timed(lambda: solver.solve_batch(data, seeds, engine=engine, chunk_size=chunk, **kw))
-        rows.append((label, n / t, r.solved_fraction, r.stats["builds_per_worker"]))
-        report[label] = {"per_s": n / t, "solved": r.solved_fraction, "builds": r.stats["builds_per_worker"],
-                         "retries": r.stats["retries"], "chunks": r.stats["chunks"], "vs_serial_next": t_next / t}
+        # The serial engine and this one alternate --pairs times: this machine's speed drifts by 20-50 %
+        # within a run, so the ratio is the median of each engine run against the serial run next to it.
+        times, ratios, builds = [], [], None
+        for _ in range(max(1, args.pairs)):
+            _, t_next = timed(lambda: solver.solve_batch(data, seeds, engine="serial", chunk_size=256))
+            r, t = timed(lambda: solver.solve_batch(data, seeds, engine=engine, chunk_size=chunk, **kw))
+            builds = r.stats["builds_per_worker"] if builds is None else builds  # the first run's builds
+            times.append(t)
+            ratios.append(t_next / t)
+        t = float(np.median(times))
+        rows.append((label, n / t, r.solved_fraction, builds))
+        report[label] = {"per_s": n / t, "solved": r.solved_fraction, "builds": builds,
+                         "retries": r.stats["retries"], "chunks": r.stats["chunks"],
+                         "vs_serial_paired": float(np.median(ratios)), "vs_serial_paired_all": ratios}
         return r, n / t
 
     print(f"serial engine at {100 * report['serial_vs_raw']:.1f} % of the raw native map's speed; "
@@ -243,17 +252,28 @@ def main(argv=None) -> int:
     serial1 = report["serial engine"]["per_s"]
     print(f"  raw native thread map ×2: {report['raw_thread_map_per_s'] / report['raw_native_per_s']:.2f}× the raw "
           f"serial map")
+    pairs = max(1, args.pairs)
     for key in [k for k in report if isinstance(report[k], dict) and "×2" in k]:
-        print(f"  {key}: {report[key]['per_s'] / serial1:.2f}× serial "
-              f"({report[key]['vs_serial_next']:.2f}× the serial run just before it)")
-    # The written estimate: per-core throughput times workers times the measured 2-worker efficiency.
-    eff = max((report[k]["per_s"] / (2 * serial1) for k in report if isinstance(report[k], dict) and "×2" in k),
-              default=1.0)
-    report["estimate_16_cores_per_s"] = 16 * serial1 * eff
-    report["estimate_4x16_ray_per_s"] = 4 * 16 * serial1 * eff
-    print(f"estimate: 16-core node ≈ {report['estimate_16_cores_per_s']:.0f} solves/s; "
-          f"4 such nodes on Ray ≈ {report['estimate_4x16_ray_per_s']:.0f} solves/s "
-          f"(at the {100 * eff:.0f} % per-worker efficiency measured from 1 to 2 workers)")
+        all_ = ", ".join(f"{v:.2f}" for v in report[key]["vs_serial_paired_all"])
+        print(f"  {key}: {report[key]['vs_serial_paired']:.2f}× serial, median of {pairs} paired runs ({all_}); "
+              f"{report[key]['per_s'] / serial1:.2f}× the first serial median")
+    # The written estimate: per-core throughput times workers times the paired 2-worker efficiency of
+    # the engine that would run there (processes on one node, Ray across nodes), chunks of 256.
+    def efficiency(label):
+        row = report.get(f"{label} ×2 warm, chunk 256")
+        return row["vs_serial_paired"] / 2 if row else None
+
+    node, cluster = efficiency("processes"), efficiency("ray")
+    if node is not None:
+        report["estimate_16_cores_per_s"] = 16 * serial1 * node
+        print(f"estimate: a 16-core node on processes ≈ {report['estimate_16_cores_per_s']:.0f} solves/s "
+              f"(the serial engine's {serial1:.0f}/s per core × 16 × the {100 * node:.0f} % per-worker "
+              f"efficiency paired from 1 to 2 workers)")
+    if cluster is not None:
+        report["estimate_4x16_ray_per_s"] = 4 * 16 * serial1 * cluster
+        print(f"estimate: 4 such nodes on Ray ≈ {report['estimate_4x16_ray_per_s']:.0f} solves/s "
+              f"(Ray's {100 * cluster:.0f} % per-worker efficiency; chunks of 256 keep the per-task overhead "
+              f"under 1 % of a chunk's work)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2, default=str)
