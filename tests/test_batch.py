@@ -151,6 +151,26 @@ def test_bad_batch_input_names_the_entry_and_the_label():
         solver.solve_batch({"a": [1.0]}, engine="gpu")
 
 
+def test_a_mapped_call_reads_every_entry_of_a_structurally_sparse_output():
+    import casadi as cs
+    from optas.batch.native import NativeBatch
+
+    x = cs.MX.sym("x", 2)
+    f = cs.Function("f", [x], [cs.vertcat(x[0], cs.MX(1, 1), x[1])])  # a structural zero in the middle
+    assert f.nnz_out(0) == 2
+    mapped = NativeBatch._mapped(native_stand_in(), f, 3)
+    mapped.inputs[0][:] = [1, 2, 3, 4, 5, 6]
+    assert mapped.run() == 0
+    np.testing.assert_array_equal(mapped.outputs[0].reshape(3, 3), [[1, 0, 2], [3, 0, 4], [5, 0, 6]])
+
+
+def native_stand_in():
+    """A stand-in with what NativeBatch._mapped reads: its map cache and how it maps."""
+    import types
+
+    return types.SimpleNamespace(_maps={}, parallelization="serial", workers=1)
+
+
 def test_threads_refuse_what_was_not_tested_thread_safe_and_auto_picks_processes():
     from optas.batch.native import thread_safety
 

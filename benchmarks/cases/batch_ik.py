@@ -8,7 +8,9 @@ derivatives), every entry from the middle of the joint ranges. Measured in one r
   entry) and the serial engine against it; CasADi's own thread map over the same function (one
   call, 2 threads) beside the threads engine;
 * threads (a thread per core, whole chunks each), processes (loky), Ray and Dask (actors) with
-  1 and 2 warm workers, per chunk size, with the solver builds per worker;
+  1 and 2 warm workers, per chunk size, with the solver builds per worker; each row's ratio to
+  serial is the median of ``--pairs`` runs, each against a serial run just before it (this
+  machine's speed drifts by 20-50 % within a run);
 * the per-task overhead of each engine (tasks of one trivial entry);
 * TracIK on the same targets, one core, called directly (quaternions computed before the clock);
 * a multi-start data set (entries count as solved only when the pose is reached).

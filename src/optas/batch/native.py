@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, ContextManager, Dict, Optional, Tuple
 import casadi as cs
 import numpy as np
 
+from ..solvers._numeric import BufferedFunction
 from ..solvers.casadi_options import native_stdout_silenced
 from ..solvers.whole_loop import KKTTest, kkt_checks, lock_for
 
@@ -113,7 +114,7 @@ class NativeBatch:
         self._loop = loop.function if loop is not None else None
         self._loop_lock: ContextManager = (lock_for(loop.function) if loop is not None and not loop.thread_safe
                                            else contextlib.nullcontext())
-        self._maps: Dict[int, cs.Function] = {}
+        self._maps: Dict[int, BufferedFunction] = {}
         if self._loop is not None:
             return
         with native_stdout_silenced():
@@ -148,20 +149,35 @@ class NativeBatch:
         if self._loop is not None:
             return self._solve_loop(X0, P)
         mapped = self._mapped(self._f, n)
-        try:
-            x, violation, stationarity, size, complementarity = (np.asarray(v.full()).ravel() if i else
-                                                                 np.asarray(v.full())
-                                                                 for i, v in enumerate(mapped(X0.T, P.T)))
-        except RuntimeError:
+        # column j of the nx × n input is entry j: X0's rows, in memory order
+        mapped.inputs[0][:] = X0.ravel()
+        mapped.inputs[1][:] = P.ravel()
+        if not self._ran(mapped):
             return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
-        return self._kkt.confirmed(violation, stationarity, size, complementarity), x.T, violation
+        x, violation, stationarity, size, complementarity = (v.copy() for v in mapped.outputs)
+        return (self._kkt.confirmed(violation, stationarity, size, complementarity), x.reshape(n, X0.shape[1]),
+                violation)
 
-    def _mapped(self, f: cs.Function, n: int) -> cs.Function:
-        """``f`` mapped over ``n`` entries (built once per ``n``; one solve function per NativeBatch)."""
+    def _mapped(self, f: cs.Function, n: int) -> BufferedFunction:
+        """``f`` mapped over ``n`` entries, on buffers of its own (built once per ``n``: a call then costs
+        no conversion of its arrays, about 0.1 ms a call less than through ``DM``)."""
         mapped = self._maps.get(n)
         if mapped is None:
-            mapped = self._maps[n] = f.map(n, "thread", self.workers) if self.parallelization == "thread" else f.map(n)
+            if any(f.nnz_out(j) != f.numel_out(j) for j in range(f.n_out())):  # every entry of every output
+                args = [cs.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+                f = cs.Function(f"{f.name()}_dense", args, [cs.densify(v) for v in f.call(args)])
+            fn = f.map(n, "thread", self.workers) if self.parallelization == "thread" else f.map(n)
+            mapped = self._maps[n] = BufferedFunction(fn)
         return mapped
+
+    @staticmethod
+    def _ran(mapped: BufferedFunction) -> bool:
+        """One call; False when it raised or returned a failure code (a plugin that fails hard on one
+        entry aborts the whole map)."""
+        try:
+            return mapped.run() == 0
+        except RuntimeError:
+            return False
 
     def _solve_loop(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`solve` through the map of the generated loop, from zero multipliers."""
@@ -169,11 +185,13 @@ class NativeBatch:
         n = P.shape[0]
         nx, ng = self._sizes
         mapped = self._mapped(self._loop, n)
-        Z = np.vstack([X0.T, P.T, np.zeros((nx + ng, n))])
-        try:
-            with self._loop_lock:
-                out = np.asarray(mapped(Z).full())
-        except RuntimeError:
+        # entry j's column [x0; p; λ_x0 = 0; λ_g0 = 0], the columns side by side in memory
+        rows = mapped.inputs[0].reshape(n, -1)
+        rows[:, :nx], rows[:, nx: nx + P.shape[1]], rows[:, nx + P.shape[1]:] = X0, P, 0.0
+        with self._loop_lock:
+            ran = self._ran(mapped)
+        if not ran:
             return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
-        violation, stationarity, size, complementarity = out[-4:]
-        return self._kkt.confirmed(violation, stationarity, size, complementarity), out[:nx].T.copy(), violation
+        out = mapped.outputs[0].reshape(n, -1)  # entry j's output column, as a row
+        violation, stationarity, size, complementarity = (out[:, -k].copy() for k in (4, 3, 2, 1))
+        return self._kkt.confirmed(violation, stationarity, size, complementarity), out[:, :nx].copy(), violation
