@@ -153,6 +153,7 @@ def test_bad_batch_input_names_the_entry_and_the_label():
 
 def test_a_mapped_call_reads_every_entry_of_a_structurally_sparse_output():
     import casadi as cs
+
     from optas.batch.native import NativeBatch
 
     x = cs.MX.sym("x", 2)
