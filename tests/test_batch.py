@@ -238,6 +238,11 @@ def test_threads_solve_the_rejected_entries_on_twins_with_the_same_answers(pose_
         assert [r.status[i] for i in failed] == [serial.status[i] for i in failed]  # the plugin's own words
     assert first.stats["builds_per_worker"] == {"local": 1}  # one twin, built once ...
     assert again.stats["builds_per_worker"] == {"local": 0}  # ... and kept on the solver
+    fresh = optas.CasADiSolver(solver.opt).setup("sqpmethod", {**SQP, "max_iter": 15}, fast=True)
+    with optas.batch.Threads(3) as th:
+        three = fresh.solve_batch(params, seeds, engine=th, chunk_size=20)
+    np.testing.assert_array_equal(three.x, x_ref)
+    assert three.stats["builds_per_worker"] == {"local": 2}  # every twin counted
     assert any("maximum iterations" in s for s in first.status)
 
 

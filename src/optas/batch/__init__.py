@@ -93,7 +93,7 @@ def _assemble(solver: Any, P: np.ndarray, results: List[Any], n: int, stats: dic
         status[r.start:r.start + k] = r.status
         restarts += r.restarts
         if r.worker:
-            builds[r.worker] = builds.get(r.worker, 0) + int(r.built)
+            builds[r.worker] = builds.get(r.worker, 0) + r.built
     stats.update(builds_per_worker=builds, restarts=restarts, solved=int(success.sum()))
     return BatchResult(solver.opt.layout, x, P, success, status, iterations, violation, stats)
 

@@ -34,7 +34,7 @@ class ChunkResult(NamedTuple):
         success, iterations, max_violation: one value per entry.
         status: one text per entry (as :attr:`SolveStatus.status`).
         restarts: multi-start solves spent on this chunk.
-        worker: the process that solved it; ``built``: whether it built its solver for it.
+        worker: the process that solved it; ``built``: solvers built for it there (0 once warm).
     """
 
     start: int
@@ -45,7 +45,7 @@ class ChunkResult(NamedTuple):
     max_violation: np.ndarray
     restarts: int = 0
     worker: str = ""
-    built: bool = False
+    built: int = 0
 
 
 #: the status of an entry the map could not confirm and that was not solved alone (yet)
@@ -133,7 +133,7 @@ def fresh_seeds(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarr
 
 
 def solve_chunk(solver: Solver, start: int, P: np.ndarray, X0: np.ndarray, multistart: int = 0, seed: int = 0,
-                native: Optional[NativeBatch] = None, worker: str = "", built: bool = False,
+                native: Optional[NativeBatch] = None, worker: str = "", built: int = 0,
                 accept: Accept = None) -> ChunkResult:
     """Solve entries ``start, start+1, …`` (rows of ``P``, ``X0``) and up to ``multistart`` rounds
     of restarts for the failed ones; a restart's answer replaces the entry's when it solves.
@@ -185,5 +185,5 @@ def solve_task(task: bytes, data: Optional[bytes]) -> bytes:
     solver, built = worker_solver(data, digest)
     # the serial engine's map, so that a worker's answers are the serial engine's
     result = solve_chunk(solver, start, P, X0, multistart, seed, native=serial_native(solver), worker=worker_id(),
-                         built=built, accept=accept)
+                         built=int(built), accept=accept)
     return pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)

@@ -179,7 +179,7 @@ class Threads(Engine):
         with ThreadPoolExecutor(self.workers) as pool:
             out = list(pool.map(solve, job.chunks))
         if out and twins.built:
-            out[0] = out[0]._replace(built=True)
+            out[0] = out[0]._replace(built=twins.built)
         return out
 
 
@@ -217,7 +217,7 @@ class _Distributed(Engine):
         data, digest = job.spec()
         self._begin(job)
         Chunk = Tuple[int, np.ndarray, np.ndarray, int]
-        queue: Deque[Chunk] = deque((s, P, X, 0) for s, P, X in job.chunks)
+        waiting: Deque[Chunk] = deque((s, P, X, 0) for s, P, X in job.chunks)
         suspects: Deque[Chunk] = deque()
         running: Dict[object, Tuple[Chunk, Deque[Chunk]]] = {}  # handle → (chunk, the line it came from)
         out: List[ChunkResult] = []
@@ -228,12 +228,12 @@ class _Distributed(Engine):
             task = pack_task(digest, start, P, X0, job.multistart, job.seed, job.accept)
             running[self._submit(task, data, digest)] = (chunk, line)
 
-        while queue or suspects or running:
+        while waiting or suspects or running:
             # A suspect (a single entry that may kill its worker) runs alone, so that a crash is its own.
             if suspects and not running:
                 submit(suspects)
-            while queue and not suspects and self._free(len(running)):
-                submit(queue)
+            while waiting and not suspects and self._free(len(running)):
+                submit(waiting)
             for handle in self._wait(list(running)):
                 chunk, line = running.pop(handle)
                 start, P, X0, tries = chunk
@@ -253,7 +253,7 @@ class _Distributed(Engine):
                     if tries + 1 < TRIES:
                         # a single entry runs alone from now on: a task queued behind a crashing one dies
                         # with it, and an entry must only be blamed for its own crashes
-                        (suspects if P.shape[0] == 1 else queue).append((start, P, X0, tries + 1))
+                        (suspects if P.shape[0] == 1 else waiting).append((start, P, X0, tries + 1))
                     elif P.shape[0] > 1:  # split: each entry alone, one at a time
                         suspects.extend((start + i, P[i:i + 1], X0[i:i + 1], 0) for i in range(P.shape[0]))
                     else:
