@@ -145,8 +145,8 @@ class Threads(Engine):
     The caller's ``accept`` is called by one thread at a time, as the serial engine calls it.
     A chunk goes to the next free thread, so a chunk of hard entries (and the entries its map
     rejected, solved again alone) holds up one thread only: on the 4000 pose-IK targets of the
-    benchmark, 1.9× serial at chunks of 256, where one CasADi thread map over each chunk, with its
-    rejected entries solved after it, gave 1.55×.
+    benchmark, 1.7–2.0× serial at chunks of 256 (paired runs), where one CasADi thread map over each
+    chunk, with its rejected entries solved after it, gave 1.55× in the same pairing.
     """
 
     name = "threads"
