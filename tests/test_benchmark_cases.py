@@ -1,6 +1,8 @@
 """The batch benchmark runs as a user runs it (``--quick``), and what it reports holds: the threads
-engine's answers are the serial engine's bit for bit, every worker built its solver once, and the
-data set reaches its poses (checked by the benchmark against the forward kinematics)."""
+engine's answers are the serial engine's bit for bit (the serial engine's own are checked against
+one solve() per entry and Pinocchio's poses in test_batch.py), warm workers build nothing, and the
+data set reaches its poses by the benchmark's own test (optas's forward kinematics, itself checked
+against Pinocchio and PyBullet in test_models_kinematics.py)."""
 
 from __future__ import annotations
 

@@ -212,6 +212,8 @@ class _Distributed(Engine):
         self._holders: Dict[str, set] = {}
         #: running handle → (place, digest)
         self._where: Dict[object, Tuple[Any, str]] = {}
+        #: place → its chunks in flight, for engines that choose the place (Ray's actors, Dask's)
+        self._load: Dict[Any, int] = {}
 
     def run(self, job: Job) -> List[ChunkResult]:
         data, digest = job.spec()
@@ -238,6 +240,8 @@ class _Distributed(Engine):
                 chunk, line = running.pop(handle)
                 start, P, X0, tries = chunk
                 place, _ = self._where.pop(handle)
+                if place in self._load:  # a place dropped meanwhile has no count
+                    self._load[place] -= 1
                 try:
                     result = self._result(handle, place)
                 except SpecMissing:  # a new or restarted worker: the same task again, with the spec
@@ -278,6 +282,13 @@ class _Distributed(Engine):
     def _place_of(self, place: Any, result: ChunkResult) -> Any:
         """Where ``result`` was solved, as :meth:`_needs_spec` is asked about it."""
         return place
+
+    def _placed(self, handle: Any, place: Any, digest: str) -> Any:
+        """Record that ``handle`` runs at ``place`` (and counts against its load); returns ``handle``."""
+        self._where[handle] = (place, digest)
+        if place in self._load:
+            self._load[place] += 1
+        return handle
 
     def _forget(self, place: Any) -> None:
         """``place`` lost its solvers (it died, or a new worker took its place)."""
@@ -353,8 +364,7 @@ class Processes(_Distributed):
 
     def _submit(self, task, data, digest):
         handle = self._pool().submit(solve_task, task, data if self._needs_spec(None, digest) else None)
-        self._where[handle] = (self._ANY, digest)
-        return handle
+        return self._placed(handle, self._ANY, digest)
 
     def _wait(self, handles):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -416,10 +426,8 @@ class Ray(_Distributed):
             ready = list(self._load)
         k = min(ready, key=self._load.__getitem__)
         self._resting.pop(k, None)
-        self._load[k] += 1
         ref = self._actors[k].solve.remote(task, data if self._needs_spec(k, digest) else None)
-        self._where[ref] = (k, digest)
-        return ref
+        return self._placed(ref, k, digest)
 
     def _wait(self, handles):
         import ray
@@ -430,7 +438,6 @@ class Ray(_Distributed):
     def _result(self, handle, place):
         import ray
 
-        self._load[place] -= 1
         try:
             return pickle.loads(ray.get(handle))
         except ray.exceptions.ActorUnavailableError as e:
@@ -504,11 +511,10 @@ class Dask(_Distributed):
         self.client = client
         #: worker address → (the actor's future, the actor, threads it may use)
         self._actors: Dict[str, Tuple[Any, Any, int]] = {}
-        self._load: Dict[str, int] = {}
         self._threaded = False
         self._synced = 0.0
         self._dead: set = set()
-        self._placed = 0
+        self._most_actors = 0
         self._outcomes: Dict[Any, Tuple[bool, Any]] = {}
         super().__init__(max(1, sum(client.nthreads().values())))
 
@@ -538,7 +544,7 @@ class Dask(_Distributed):
             self._actors[addr] = (future, actor, live[addr] if self._threaded else 1)
             self._load[addr] = 0
         self.workers = max(1, sum(slots for _, _, slots in self._actors.values()))
-        self._placed = max(self._placed, len(self._actors))  # the most actors this engine has had at once
+        self._most_actors = max(self._most_actors, len(self._actors))
         self._synced = time.monotonic()
 
     def _drop(self, addr: str) -> None:
@@ -550,7 +556,7 @@ class Dask(_Distributed):
     def _free(self, running):
         # after a worker died, look for the one the nanny starts in its place (at most twice a second:
         # asking the scheduler is a round trip)
-        if self._dead and len(self._actors) < self._placed and time.monotonic() - self._synced > 0.5:
+        if self._dead and len(self._actors) < self._most_actors and time.monotonic() - self._synced > 0.5:
             self._sync()
         return running < 2 * self.workers
 
@@ -566,11 +572,9 @@ class Dask(_Distributed):
     def _submit(self, task, data, digest):
         self._ensure_actors()
         addr = min(self._load, key=lambda a: self._load[a] / self._actors[a][2])  # the most room per thread
-        self._load[addr] += 1
         _, actor, _ = self._actors[addr]
-        handle = actor.solve(task, data if self._needs_spec(addr, digest) else None, self._threaded)
-        self._where[handle] = (addr, digest)
-        return handle
+        return self._placed(actor.solve(task, data if self._needs_spec(addr, digest) else None, self._threaded),
+                            addr, digest)
 
     def _wait(self, handles):
         import asyncio
@@ -598,8 +602,6 @@ class Dask(_Distributed):
 
     def _result(self, handle, place):
         addr = place
-        if addr in self._load:
-            self._load[addr] -= 1
         ok, value = self._outcomes.pop(handle)
         if ok:
             return pickle.loads(value)
