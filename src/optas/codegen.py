@@ -62,6 +62,12 @@ def _compiler_takes(compiler: str, flag: str) -> bool:
 #: above this many instructions in all, problem functions are compiled with ``-O1`` (see :func:`nlp_flags`)
 LARGE_CODE = 20_000
 
+#: flags for generated functions thousands of lines long (large problems, mapped step functions).
+#: gcc's dominator optimisations rewrite such a function's SSA form again and again, superlinear in its
+#: length; without them the code runs as fast and compiles much sooner (measured: the arm MPC's library
+#: 11.9 → 7.6 s; mapped step functions, T = 200: 14–18 → 4 s, T = 800: about 600 → 10 s)
+LARGE_FUNCTION_FLAGS = ("-O1", "-fno-tree-dominator-opts", "-fPIC", "-shared")
+
 
 def nlp_flags(instructions: int = 0) -> Tuple[str, ...]:
     """Compiler flags for problem functions of ``instructions`` CasADi instructions in all.
@@ -70,12 +76,13 @@ def nlp_flags(instructions: int = 0) -> Tuple[str, ...]:
     manipulability Hessian of the fig-8 benchmark: native code is about 35 % smaller and its
     evaluation inside the solver loop about 30 % faster, because a function that size runs from
     the instruction cache's misses; ``-O3`` adds nothing. Large ones (over :data:`LARGE_CODE`):
-    ``-O1``, which gcc compiles in half the time of ``-O2`` and which runs as fast there: the arm
-    MPC of benchmarks/cases/arm_mpc.py (T = 20, 56k instructions) compiles in 15 s instead of
-    31–34 s, its Lagrangian Hessian evaluates in 160 µs against 204 µs (-O2) and 263 µs (-O2 native).
+    :data:`LARGE_FUNCTION_FLAGS` (``-O1``), which gcc compiles in a quarter of the time of ``-O2`` and
+    which runs as fast there: the arm MPC of benchmarks/cases/arm_mpc.py (T = 20, 56k instructions)
+    compiles in 8 s instead of 31–34 s, its Lagrangian Hessian evaluates in 160 µs against 204 µs
+    (-O2) and 263 µs (-O2 native).
     """
     if instructions > LARGE_CODE:
-        return ("-O1", "-fPIC", "-shared")
+        return LARGE_FUNCTION_FLAGS
     compiler = find_compiler()
     native = compiler is not None and _compiler_takes(compiler, NATIVE_FLAG)
     return ("-O2", *((NATIVE_FLAG,) if native else ()), "-fPIC", "-shared")
@@ -241,9 +248,10 @@ def _renamed(f: cs.Function, name: str) -> cs.Function:
     return cs.Function(name, args, f.call(args), f.name_in(), f.name_out())
 
 
-#: flags of a plugin's generated dependencies over mapped step functions: about 2 MB of C at T = 200,
-#: which gcc compiles in 11 s at -O1 (see nlp_flags)
-DEPENDENCY_FLAGS = ("-O1", "-fPIC", "-shared")
+#: flags of a plugin's generated dependencies over mapped step functions: about 2 MB of C at T = 200 and
+#: 9 MB at T = 800, mostly a few very long functions (the glue around the maps); fatrop's solve at T = 200
+#: is 0.06 s with these flags or with plain -O1
+DEPENDENCY_FLAGS = LARGE_FUNCTION_FLAGS
 
 
 def compiled_dependencies(key_function: cs.Function, make_nlp: Callable[[], dict], plugin: str,
