@@ -151,3 +151,17 @@ def test_a_batch_in_step_order_gives_each_entrys_solve():
         solver.reset_initial_seed({"pm/y/x": below})
         solver.reset_parameters(p)
         np.testing.assert_array_equal(np.asarray(batch[i]["pm/y"]), np.asarray(solver.solve()["pm/y"]))
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_fatrop_says_why_it_stopped(fast):
+    # fatrop's own return flag, not CasADi's "1" for every failure: an iteration limit is named as one
+    opt = point_mass()
+    solver = optas.CasADiSolver(opt).setup("fatrop", {"fatrop": {"max_iter": 2}}, fast=fast)
+    below = np.vstack([np.linspace(0, 2, T), -0.4 * np.sin(np.linspace(0, np.pi, T))])
+    solver.reset_initial_seed({"pm/y/x": below})
+    solver.reset_parameters({"x0": START, "goal": GOAL, "o": OBSTACLE})
+    solver.solve()
+    assert not solver.did_solve()
+    assert solver.status.status.startswith("maximum iterations"), solver.status
+    assert "maximum iterations reached (fatrop return flag 1)" in solver.stats()["return_status"]

@@ -71,9 +71,16 @@ STATUS_NAMES: Dict[str, Dict[int, str]] = {
     "daqp": {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cycling detected",
              -3: "unbounded", -4: "iteration limit reached", -5: "nonconvex problem",
              -6: "initial working set overdetermined"},
-    # fatrop reports 0 on success and 1 on every failure seen here (iteration limit, infeasible rows)
+    # CasADi's fatrop interface reports 0 on success and 1 on every failure; fatrop's own reason is
+    # its return flag (FATROP_FLAGS), which named_status prefers
     "fatrop": {0: "success", 1: "not solved"},
 }
+
+#: fatrop's return flags (``stats()["fatrop"]["return_flag"]``, its enum ``IpSolverReturnFlag``)
+FATROP_FLAGS: Dict[int, str] = {0: "success", 1: "maximum iterations reached", 2: "stopped at a tiny step",
+                                3: "stopped at an acceptable point", 4: "local infeasibility",
+                                5: "feasible point found", 6: "diverging iterates", 7: "error in step computation",
+                                8: "invalid option", 9: "internal error"}
 
 
 #: plugins whose ``x`` is no iterate when they report infeasibility (OSQP returns a certificate, or
@@ -83,7 +90,11 @@ NO_ITERATE_WHEN_INFEASIBLE = ("osqp",)
 
 def named_status(plugin: str, stats: Mapping) -> Mapping:
     """``stats`` with a numeric ``return_status`` (or a number as text) replaced by its meaning
-    (``daqp``: -1 → "primal infeasible")."""
+    (``daqp``: -1 → "primal infeasible"; fatrop: its own return flag's)."""
+    inner = stats.get("fatrop") if plugin == "fatrop" else None
+    flag = inner.get("return_flag") if isinstance(inner, Mapping) else None
+    if isinstance(flag, int) and flag in FATROP_FLAGS:
+        return dict(stats, return_status=f"{FATROP_FLAGS[flag]} (fatrop return flag {flag})")
     names = STATUS_NAMES.get(plugin)
     code = stats.get("return_status")
     if isinstance(code, str) and code.lstrip("-").isdigit():  # fatrop's: a number as text
