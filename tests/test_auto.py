@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import optas
-from optas.solvers.auto import RULES, choose, shape_of
+from optas.solvers.auto import RULES, Shape, choose, shape_of
 
 
 @pytest.fixture(autouse=True)
@@ -65,7 +65,7 @@ def point_mass_plan(T: int, quartic: bool, obstacle: bool = False) -> optas.Opti
 
 @pytest.mark.parametrize("T,quartic,obstacle,plugin,words", [
     (10, True, False, "sqpmethod", "eigen-reflect"), (10, False, True, "sqpmethod", "quadratic cost"),
-    (200, True, False, "ipopt", "large NLP"),
+    (200, True, False, "fatrop", "step order"), (200, True, True, "fatrop", "step order"),
 ])
 def test_a_trajectory_goes_by_size_and_cost_and_solves_like_ipopt(T, quartic, obstacle, plugin, words):
     opt = point_mass_plan(T, quartic, obstacle)
@@ -75,8 +75,22 @@ def test_a_trajectory_goes_by_size_and_cost_and_solves_like_ipopt(T, quartic, ob
     y = solver.solve()["pm/y"].full()
     assert solver.did_solve(), solver.status
     ref = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.tol": 1e-10})
-    np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-5)
+    y_ref = ref.solve()["pm/y"].full()
     assert ref.did_solve()
+    if plugin != "fatrop":
+        np.testing.assert_allclose(y, y_ref, atol=1e-5)
+        return
+    # fatrop stops at a tolerance of 1e-6 (solvers.auto.FATROP_LONG): the same optimum to 1e-6 of the
+    # cost, the plan within 0.5 mm of IPOPT's at 1e-10
+    assert "in step order" in solver.stage_structure
+    if obstacle:  # the obstacle row of each step: one step function mapped over the steps
+        assert solver.mapped_steps == "1 step function mapped over 200 steps", solver.mapped_steps
+
+    def cost(Y):
+        c = np.sum((Y - np.array([[1.0], [0.5]])) ** 2) + (0.01 * np.sum(Y ** 4) if quartic else 0.0)
+        return float(c)
+    assert cost(y) == pytest.approx(cost(y_ref), rel=1e-6)
+    np.testing.assert_allclose(y, y_ref, atol=5e-4)
 
 
 def test_the_rules_are_read_in_order_and_every_problem_gets_one():
@@ -100,3 +114,49 @@ def test_auto_without_a_compiler_runs_interpreted_and_says_so(monkeypatch):
     solver = optas.CasADiSolver(chain(5, False)).setup("auto")
     assert not solver.picked.compile and "no C compiler" in solver.picked.reason
     np.testing.assert_allclose(solver.solve()["m/y"].full().ravel(), np.arange(5) / 5, atol=1e-6)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fast):
+    # setup("auto") on a long plan picks fatrop; a solve it fails (here: capped at 3 iterations) is
+    # solved again by IPOPT from the same seed and parameters, and the status says both
+    opt = point_mass_plan(160, True, obstacle=True)
+    solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
+    assert solver.picked.plugin == "fatrop" and solver.picked.rescue == "ipopt"
+    if not fast:  # the same rows through the ordinary path
+        solver = optas.CasADiSolver(opt).setup("fatrop", {"fatrop": {"max_iter": 3}}, rescue="ipopt")
+    assert "then ipopt if fatrop fails" in repr(solver)
+    y = solver.solve()["pm/y"].full()
+    assert solver.did_solve(), solver.status
+    words = solver.status.status
+    assert words.startswith("Solve_Succeeded (ipopt, after fatrop: maximum iterations reached"), words
+    ref = optas.CasADiSolver(opt).setup("ipopt")
+    np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-8)
+    assert solver.status.iterations == ref.status.iterations  # IPOPT's own count, from the same seed
+
+
+def test_when_the_rescue_fails_too_the_status_gives_both_reasons():
+    opt = point_mass_plan(160, True, obstacle=True)
+    solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
+    solver._rescue_options = {"ipopt.max_iter": 2}
+    solver.solve()
+    assert not solver.did_solve()
+    words = solver.status.status
+    assert words.startswith("maximum iterations (backend: maximum iterations reached (fatrop return flag 1); "
+                            "ipopt from the same seed: Maximum_Iterations_Exceeded"), words
+
+
+def test_a_rescue_that_is_no_nlp_plugin_is_refused_at_setup():
+    words = "rescue='osqp' is not an NLP plugin; installed: ipopt"
+    with pytest.raises(optas.exceptions.UnknownSolverError, match=words):
+        optas.CasADiSolver(point_mass_plan(10, True)).setup("sqpmethod", rescue="osqp")
+
+
+@pytest.mark.parametrize("steps,plugin", [(50, "fatrop"), (1000, "fatrop"), (1001, "ipopt"), (0, "ipopt")])
+def test_a_long_plan_goes_to_fatrop_up_to_1000_steps_in_step_order(steps, plugin):
+    # above 1000 steps IPOPT: CasADi's fatrop interface sets up in time quadratic in the steps;
+    # without a step order (0) fatrop has no structure to work on
+    shape = Shape("nlp", nx=14 * max(steps, 60), ng=8 * max(steps, 60), stages=max(steps, 60),
+                  quadratic_cost=False, step_order=steps)
+    picked = next(choice for test, choice in RULES if test(shape))
+    assert picked.plugin == plugin

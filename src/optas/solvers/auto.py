@@ -28,6 +28,7 @@ class Choice:
         fast: the control-loop fast path is on.
         compile: generated C code is compiled (only where a C compiler exists).
         reason: the rule that decided, in words.
+        rescue: the plugin that solves again, from the same seed, what ``plugin`` fails ("": none).
     """
 
     plugin: str
@@ -35,10 +36,12 @@ class Choice:
     fast: bool = True
     compile: bool = False
     reason: str = ""
+    rescue: str = ""
 
     def __str__(self) -> str:
         how = ", fast path" + (", compiled" if self.compile else "") if self.fast else ""
-        return f"{self.plugin}{how}: {self.reason}"
+        then = f"; then {self.rescue} if {self.plugin} fails" if self.rescue else ""
+        return f"{self.plugin}{how}: {self.reason}{then}"
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,9 @@ class Shape:
         nx: decision variables; ng: constraint rows.
         stages: the most time steps of any model state (1 for a single-step problem).
         quadratic_cost: the cost is quadratic in the decision variables (its Hessian is constant).
+        step_order: steps of the problem's optimal-control layout (:meth:`Optimization.stage_layout`),
+            looked for only in an NLP of at least :data:`~optas.stage_functions.MIN_STEPS` steps; 0 when
+            there is none (or it was not looked for).
     """
 
     kind: str
@@ -57,6 +63,7 @@ class Shape:
     ng: int
     stages: int
     quadratic_cost: bool = False
+    step_order: int = 0
 
 
 def shape_of(opt: Optimization) -> Shape:
@@ -68,7 +75,21 @@ def shape_of(opt: Optimization) -> Shape:
     else:
         kind = "nlp"
     stages = max([slot.shape[1] for slot in opt.layout.x_aliases.values()] or [1])
-    return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()))
+    return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()), _step_order(opt, kind, stages))
+
+
+def _step_order(opt: Optimization, kind: str, stages: int) -> int:
+    """Steps of ``opt``'s layout in step order (0: none), for a long NLP only: finding it costs
+    0.16 s at T = 200, which the solver that uses it (fatrop) would spend anyway."""
+    from ..stage_functions import MIN_STEPS
+    from ..stages import NotStaged
+
+    if kind != "nlp" or stages < MIN_STEPS:
+        return 0
+    try:
+        return len(opt.stage_layout().nx)
+    except NotStaged:
+        return 0
 
 
 #: SQP over a dense active-set QP, convexified by regularisation: the fig-8 IK step
@@ -81,6 +102,17 @@ SQP_MEDIUM = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter"
 #: SQP over qrqp on the exact Hessian: trajectories with a quadratic cost and nonlinear constraints
 #: (the point-mass MPC with a moving obstacle: every cycle solved; with eigen-reflect 298 of 300).
 SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
+#: fatrop on a long plan in step order, to a tolerance of 1e-6 (IPOPT's acceptable level). At its
+#: default 1e-8 it stopped at a tiny step, reported as a failure, on 8 of 18 variants of the benchmarks'
+#: long-horizon plan (T = 50, 100, 200) whose active obstacle makes its Riccati recursion regularise
+#: (dual infeasibility 1e-7 by then); at 1e-7 it failed 7 of 30 random variants at T = 200. At 1e-6 it
+#: solved all 18 and 29 of the 30 (the 30th, IPOPT failed too), its cost within 0.1 % of IPOPT's (3.8 %
+#: on one plan whose cost is 3e-4), in 0.75–0.8× IPOPT's time interpreted and about a quarter compiled.
+FATROP_LONG = {"fatrop": {"tolerance": 1e-6}}
+#: steps up to which a plan goes to fatrop: CasADi's fatrop interface takes time quadratic in the
+#: steps to set up from a compiled library (0.17, 0.80 and 2.4 s at T = 200, 400 and 800), so that
+#: from about 1500 steps IPOPT, whose setup is linear, is the faster of the two
+FATROP_MAX_STEPS = 1000
 
 #: (test, choice) rows, first match wins
 RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
@@ -99,7 +131,14 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
     (lambda s: s.nx <= 600,
      Choice("sqpmethod", SQP_MEDIUM, True, True, "an NLP of at most 600 variables: SQP over qrqp (eigen-reflect "
                                                  "convexification)")),
-    # benchmarks/cases/long_horizon.py (T = 200, 2793 variables): IPOPT's sparse factorisation
+    # benchmarks/cases/long_horizon.py (T = 200, 2793 variables): compiled for the first time in 3–4 s,
+    # then loaded from the cache; a Riccati recursion over the steps instead of a sparse factorisation
+    # IPOPT takes over what fatrop fails: fatrop is the faster, IPOPT the more reliable of the two
+    (lambda s: 0 < s.step_order <= FATROP_MAX_STEPS,
+     Choice("fatrop", FATROP_LONG, True, True, "a plan of 50 to 1000 steps in step order: fatrop (a Riccati "
+                                               "recursion over the steps), compiled (its repeated steps as "
+                                               "mapped step functions)", rescue="ipopt")),
+    # a long NLP without a step order: IPOPT's sparse factorisation
     (lambda s: True,
      Choice("ipopt", {}, True, False, "a large NLP: IPOPT (sparse interior point, MUMPS)")),
 )
@@ -112,5 +151,5 @@ def choose(opt: Optimization) -> Choice:
         if test(shape):
             compiled = choice.compile and find_compiler() is not None
             reason = choice.reason + ("" if compiled or not choice.compile else " (no C compiler: interpreted)")
-            return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason)
+            return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason, choice.rescue)
     raise AssertionError("the last rule accepts every problem")

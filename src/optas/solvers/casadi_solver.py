@@ -95,7 +95,8 @@ class CasADiSolver(Solver):
 
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
-              feasibility_tol: Optional[float] = None, real_time_iterations: int = 0) -> "CasADiSolver":
+              feasibility_tol: Optional[float] = None, real_time_iterations: int = 0,
+              rescue: Optional[str] = None) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -135,6 +136,11 @@ class CasADiSolver(Solver):
                 point holds the constraints (``did_solve()``), with a status that says it did not
                 converge and ``stats()["converged"]`` False; one that converged sooner is an
                 ordinary solve. 0 (default): solve to convergence.
+            rescue: an NLP plugin (``"ipopt"``) that solves again, from the same seed and parameters,
+                what this one fails (not converged, or its point outside the constraints); it is set
+                up on the first failure, with the fast path where this solver has it. The status then
+                names both (``"Solve_Succeeded (ipopt, after fatrop: ...)"``). ``"auto"`` sets it
+                where its choice says so (:attr:`picked`).
         """
         self.picked = None
         self._step_order: Optional[StepOrder] = None
@@ -148,6 +154,7 @@ class CasADiSolver(Solver):
 
             self.picked = choose(self.opt)
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
+            rescue = rescue if rescue is not None else (self.picked.rescue or None)
             solver_options = merge_under(self.picked.options, dict(solver_options or {}))
         if compile and not fast:
             raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
@@ -163,6 +170,13 @@ class CasADiSolver(Solver):
         if self.real_time_iterations:
             options["max_iter"] = self.real_time_iterations
         self.solver_name = solver_name
+        if rescue is not None and not (rescue in NLP_PLUGINS or _available("nlp", rescue)):
+            raise UnknownSolverError(f"rescue={rescue!r} is not an NLP plugin; installed: "
+                                     f"{', '.join(available_plugins()['nlp'])}")
+        #: the plugin that solves again what this one fails (``setup(rescue=...)``), and its solver once made
+        self.rescue = rescue or ""
+        self._rescue: Optional[CasADiSolver] = None
+        self._rescue_options: dict = {}
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
         self._lam_g = None
@@ -214,6 +228,7 @@ class CasADiSolver(Solver):
         how += f", real-time iterations: {k} SQP step{'s' if k > 1 else ''} per solve" if k else ""
         how += f", steps: {self.stage_structure}" if self.stage_structure else ""
         how += f", compiled as {self.mapped_steps}" if self.mapped_steps else ""
+        how += f", then {self.rescue} if {self.solver_name} fails" if self.rescue else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
 
@@ -354,6 +369,40 @@ class CasADiSolver(Solver):
         return P.nnz() == 0 or (P.is_constant() and not np.any(cs.DM(P).full()))
 
     def _solve(self) -> np.ndarray:
+        x = self._solve_with_plugin()
+        if not self.rescue:
+            return x
+        report = self._measured(self, x)
+        return x if _holds(report, self.feasibility_tol) else self._rescued(x, report)
+
+    @staticmethod
+    def _measured(solver: "CasADiSolver", x: np.ndarray) -> BackendReport:
+        """``solver``'s last report with the violation at ``x`` measured (the fast path brings its own)."""
+        report = solver._report
+        assert report is not None  # every plugin solve leaves its report
+        if report.max_violation is None:
+            report = solver._report = report._replace(max_violation=solver._violation(np.asarray(x).ravel()))
+        return report
+
+    def _rescued(self, x: np.ndarray, first: BackendReport) -> np.ndarray:
+        """The answer of :attr:`rescue` from the same seed and parameters, after this plugin's failed
+        ``first`` (its ``x``): the rescue's answer where it holds, else ``x``, with both reasons."""
+        if self._rescue is None:
+            self._rescue = CasADiSolver(self.opt).setup(self.rescue, dict(self._rescue_options),
+                                                        fast=self._fast is not None,
+                                                        feasibility_tol=self.feasibility_tol)
+        helper = self._rescue
+        helper._x0[:], helper._p[:] = self._x0, self._p
+        x_again = np.asarray(helper._solve(), dtype=float).ravel()
+        second = self._measured(helper, x_again)
+        if _holds(second, self.feasibility_tol):
+            self._report = second._replace(status=f"{_words(second)} ({self.rescue}, after {self.solver_name}: "
+                                                  f"{_words(first)})")
+            return x_again
+        self._report = first._replace(status=f"{_words(first)}; {self.rescue} from the same seed: {_words(second)}")
+        return x
+
+    def _solve_with_plugin(self) -> np.ndarray:
         if self._fast is not None:
             x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
             stats, name = report.stats, self.solver_name
@@ -425,3 +474,16 @@ class CasADiSolver(Solver):
         if self._fast is not None:
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
+
+
+def _holds(report: BackendReport, tol: float) -> bool:
+    """True when ``report`` is a converged solve whose point, where measured, is inside ``tol``."""
+    return bool(report.converged) and (report.max_violation is None or report.max_violation <= tol)
+
+
+def _words(report: BackendReport) -> str:
+    """A report's status in the backend's words (read from its statistics when not given)."""
+    if report.status is not None:
+        return report.status
+    stats = report.stats() if callable(report.stats) else report.stats
+    return str(stats.get("return_status", "unknown status"))
