@@ -194,10 +194,18 @@ def _next_state_coefficients(opt: "Optimization", rows: List[int], nxt: List[int
 
 
 def _check_no_coupling(opt: "Optimization", step: np.ndarray) -> None:
-    """Refuse a Hessian entry between two steps (cost or nonlinear rows)."""
-    nonlinear = slice(opt.nlin, opt.ng)
-    lam = cs.SX.sym("lam", opt.ng - opt.nlin)
-    lagrangian = opt.cost + (cs.dot(lam, opt.g[nonlinear]) if opt.ng > opt.nlin else 0)
+    """Refuse a Hessian entry between two steps (cost or nonlinear rows).
+
+    Only a cost term or row that reads two steps can make one, so the Hessian's pattern is taken of
+    those alone (at T = 200 the whole Lagrangian's took 0.07 s, mostly its symbolic gradient)."""
+    terms = list(opt.cost_terms.values())
+    parts = cs.vertcat(*terms, opt.g[opt.nlin:]) if terms or opt.ng > opt.nlin else cs.SX(0, 1)
+    reads = rows_by_column(cs.jacobian_sparsity(parts, opt.x), parts.numel())
+    spans = [i for i, cols in enumerate(reads) if cols.size and step[cols].min() != step[cols].max()]
+    if not spans:
+        return
+    lam = cs.SX.sym("lam", len(spans))
+    lagrangian = cs.dot(lam, parts[spans])  # a multiplier on each: no entry cancels between two of them
     H = cs.jacobian_sparsity(cs.gradient(lagrangian, opt.x), opt.x)
     colind, row = H.get_ccs()
     cols = np.repeat(np.arange(H.size2()), np.diff(colind))
