@@ -116,14 +116,22 @@ def test_auto_without_a_compiler_runs_interpreted_and_says_so(monkeypatch):
     np.testing.assert_allclose(solver.solve()["m/y"].full().ravel(), np.arange(5) / 5, atol=1e-6)
 
 
+@pytest.fixture(scope="module")
+def long_plan_cache(tmp_path_factory):
+    """One compile cache for the tests of the same long plan (each compile takes several seconds)."""
+    return str(tmp_path_factory.mktemp("long_plan_cache"))
+
+
 @pytest.mark.parametrize("fast", [True, False])
-def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fast):
+def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fast, long_plan_cache, monkeypatch):
     # setup("auto") on a long plan picks fatrop; a solve it fails (here: capped at 3 iterations) is
     # solved again by IPOPT from the same seed and parameters, and the status says both
+    monkeypatch.setenv("OPTAS_CACHE_DIR", long_plan_cache)
     opt = point_mass_plan(160, True, obstacle=True)
-    solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
-    assert solver.picked.plugin == "fatrop" and solver.picked.rescue == "ipopt"
-    if not fast:  # the same rows through the ordinary path
+    if fast:
+        solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
+        assert solver.picked.plugin == "fatrop" and solver.picked.rescue == "ipopt"
+    else:  # the same rescue through the ordinary path
         solver = optas.CasADiSolver(opt).setup("fatrop", {"fatrop": {"max_iter": 3}}, rescue="ipopt")
     assert "then ipopt if fatrop fails" in repr(solver)
     y = solver.solve()["pm/y"].full()
@@ -135,7 +143,8 @@ def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fas
     assert solver.status.iterations == ref.status.iterations  # IPOPT's own count, from the same seed
 
 
-def test_when_the_rescue_fails_too_the_status_gives_both_reasons():
+def test_when_the_rescue_fails_too_the_status_gives_both_reasons(long_plan_cache, monkeypatch):
+    monkeypatch.setenv("OPTAS_CACHE_DIR", long_plan_cache)
     opt = point_mass_plan(160, True, obstacle=True)
     solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
     solver._rescue_options = {"ipopt.max_iter": 2}
