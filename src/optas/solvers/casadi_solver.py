@@ -173,10 +173,10 @@ class CasADiSolver(Solver):
         if rescue is not None and not (rescue in NLP_PLUGINS or _available("nlp", rescue)):
             raise UnknownSolverError(f"rescue={rescue!r} is not an NLP plugin; installed: "
                                      f"{', '.join(available_plugins()['nlp'])}")
-        #: the plugin that solves again what this one fails (``setup(rescue=...)``), and its solver once made
+        #: the plugin that solves again what this one fails (``setup(rescue=...)``)
         self.rescue = rescue or ""
-        self._rescue: Optional[CasADiSolver] = None
-        self._rescue_options: dict = {}
+        self._rescue: Optional[CasADiSolver] = None  # its solver, made at the first failure
+        self._rescue_options: dict = {}  # that solver's plugin options (its defaults; a test caps them)
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
         self._lam_g = None
