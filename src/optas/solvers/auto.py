@@ -131,9 +131,10 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
     (lambda s: s.nx <= 600,
      Choice("sqpmethod", SQP_MEDIUM, True, True, "an NLP of at most 600 variables: SQP over qrqp (eigen-reflect "
                                                  "convexification)")),
-    # benchmarks/cases/long_horizon.py (T = 200, 2793 variables): compiled for the first time in 3–4 s,
-    # then loaded from the cache; a Riccati recursion over the steps instead of a sparse factorisation
-    # IPOPT takes over what fatrop fails: fatrop is the faster, IPOPT the more reliable of the two
+    # benchmarks/cases/long_horizon.py (T = 200, 2793 variables): a Riccati recursion over the steps
+    # instead of a sparse factorisation; the first setup compiles (3–9 s wall), later ones load the
+    # library from the cache. IPOPT takes over what fatrop fails: fatrop is the faster, IPOPT the more
+    # reliable of the two
     (lambda s: 0 < s.step_order <= FATROP_MAX_STEPS,
      Choice("fatrop", FATROP_LONG, True, True, "a plan of 50 to 1000 steps in step order: fatrop (a Riccati "
                                                "recursion over the steps), compiled (its repeated steps as "
