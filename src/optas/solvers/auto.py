@@ -106,8 +106,9 @@ SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
 #: default 1e-8 it stopped at a tiny step, reported as a failure, on 8 of 18 variants of the benchmarks'
 #: long-horizon plan (T = 50, 100, 200) whose active obstacle makes its Riccati recursion regularise
 #: (dual infeasibility 1e-7 by then); at 1e-7 it failed 7 of 30 random variants at T = 200. At 1e-6 it
-#: solved all 18 and 29 of the 30 (the 30th, IPOPT failed too), its cost within 0.1 % of IPOPT's (3.8 %
-#: on one plan whose cost is 3e-4), in 0.75–0.8× IPOPT's time interpreted and about a quarter compiled.
+#: solved all 18 and 29 of the 30 (IPOPT failed the 30th too), its cost within 0.1 % of IPOPT's (3.8 %
+#: on one plan whose cost is near zero, 3e-4), in 0.75–0.8× IPOPT's time interpreted and about a quarter
+#: of it compiled.
 FATROP_LONG = {"fatrop": {"tolerance": 1e-6}}
 #: steps up to which a plan goes to fatrop: CasADi's fatrop interface takes time quadratic in the
 #: steps to set up from a compiled library (0.17, 0.80 and 2.4 s at T = 200, 400 and 800), so that
