@@ -129,10 +129,9 @@ def plan(args) -> list[dict]:
                 for impl in impls:
                     jobs.append(dict(group="long_horizon", key=f"lh_{s}_T{T}", impl=impl,
                                      script="long_horizon.py", argv=["--solver", s, "--T", str(T)]))
-        # issue 16, item 3: setup("auto") up to T = 800 (linear in T), and compile=True at T = 200,
-        # whose 20 s compile budget gets a timeout of its own
-        # setup("auto") compiles a long plan (fatrop's functions, cached on disk): these rows time it with the
-        # library cached, as every run after a machine's first; the first use is a row of its own (cold)
+        # issue 16, item 3: setup("auto") up to T = 800 (linear in T), and compile=True at T = 200, whose 20 s
+        # compile budget gets a timeout of its own. "auto" compiles a long plan (cached on disk): its rows are
+        # timed with the library cached, as every run after a machine's first; the first use is a row of its own
         for T in Ts + ([] if quick or args.T else [800]):
             jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", str(T)], warm_cache=True))
