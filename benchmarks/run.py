@@ -196,8 +196,11 @@ def run_jobs(jobs, pythons, args) -> None:
             cold = tempfile.TemporaryDirectory(prefix="optas_cold_cache_")
             job_env = dict(env, OPTAS_CACHE_DIR=cold.name)
         if job.get("warm_cache"):  # an untimed run first, which compiles what is not cached yet
-            subprocess.run(cmd[:-2] + ["--json", str(out.with_suffix(".warmup.json"))], capture_output=True,
-                           env=job_env, cwd=ROOT, timeout=limit)
+            try:
+                subprocess.run(cmd[:-2] + ["--json", str(out.with_suffix(".warmup.json"))], capture_output=True,
+                               env=job_env, cwd=ROOT, timeout=limit)
+            except subprocess.TimeoutExpired:
+                pass  # the timed run below meets the same limit and reports it
             out.with_suffix(".warmup.json").unlink(missing_ok=True)
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=job_env,
                                 cwd=ROOT, start_new_session=True)

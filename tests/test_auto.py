@@ -147,7 +147,7 @@ def test_when_the_rescue_fails_too_the_status_gives_both_reasons(long_plan_cache
     monkeypatch.setenv("OPTAS_CACHE_DIR", long_plan_cache)
     opt = point_mass_plan(160, True, obstacle=True)
     solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 3}})
-    solver._rescue_options = {"ipopt.max_iter": 2}
+    solver._rescue = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.max_iter": 2}, fast=True)  # capped too
     solver.solve()
     assert not solver.did_solve()
     words = solver.status.status

@@ -176,7 +176,6 @@ class CasADiSolver(Solver):
         #: the plugin that solves again what this one fails (``setup(rescue=...)``)
         self.rescue = rescue or ""
         self._rescue: Optional[CasADiSolver] = None  # its solver, made at the first failure
-        self._rescue_options: dict = {}  # that solver's plugin options (its defaults; a test caps them)
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
         self._lam_g = None
@@ -388,8 +387,7 @@ class CasADiSolver(Solver):
         """The answer of :attr:`rescue` from the same seed and parameters, after this plugin's failed
         ``first`` (its ``x``): the rescue's answer where it holds, else ``x``, with both reasons."""
         if self._rescue is None:
-            self._rescue = CasADiSolver(self.opt).setup(self.rescue, dict(self._rescue_options),
-                                                        fast=self._fast is not None,
+            self._rescue = CasADiSolver(self.opt).setup(self.rescue, fast=self._fast is not None,
                                                         feasibility_tol=self.feasibility_tol)
         helper = self._rescue
         helper._x0[:], helper._p[:] = self._x0, self._p
