@@ -169,3 +169,42 @@ def test_a_long_plan_goes_to_fatrop_up_to_1000_steps_in_step_order(steps, plugin
                   quadratic_cost=False, step_order=steps)
     picked = next(choice for test, choice in RULES if test(shape))
     assert picked.plugin == plugin
+
+
+def test_a_small_nlp_far_from_its_answer_is_solved_pose_ik_from_the_middle_of_the_ranges():
+    # at 9b6354a "auto" regularised the Hessian here and reached the iteration limit on every target
+    from optas.examples import ik_dataset
+    from robot_paths import PinocchioReference, kuka_lwr
+
+    robot, opt = ik_dataset.pose_ik_problem(str(kuka_lwr()), "end_effector_ball")
+    solver = optas.CasADiSolver(opt).setup("auto")
+    assert solver.picked.plugin == "sqpmethod" and solver._options["qpsol"] == "daqp"
+    pin = PinocchioReference(str(kuka_lwr()), robot.actuated_joint_names)
+    lo, up = ik_dataset.joint_limits(robot)
+    name = f"{robot.get_name()}/q"
+
+    def cost(q, target):  # the problem's cost, from Pinocchio's forward kinematics
+        pin.placements(q)
+        T = pin.transform("end_effector_ball")
+        return 100 * np.sum((T[:3, 3] - target[:3, 3]) ** 2) + 10 * np.sum((T[:3, :3] - target[:3, :3]) ** 2)
+
+    reached = 0
+    for q in np.random.default_rng(5).uniform(lo, up, (25, robot.ndof)):
+        pin.placements(q)
+        target = pin.transform("end_effector_ball")
+        solver.reset_parameters({"p_target": target[:3, 3], "R_target": target[:3, :3]})
+        solver.reset_initial_seed({name: (lo + up) / 2})
+        x = solver.solve()[name].full().ravel()
+        assert solver.did_solve(), solver.status
+        # a first-order optimum within the joint limits: the cost's gradient (central differences)
+        # vanishes on free joints and pushes a joint at its limit outwards
+        h = 1e-6
+        grad = np.array([(cost(x + h * e, target) - cost(x - h * e, target)) / (2 * h) for e in np.eye(x.size)])
+        at_lo, at_up = x <= lo + 1e-7, x >= up - 1e-7
+        assert np.all((lo - 1e-7 <= x) & (x <= up + 1e-7))
+        assert np.all(np.abs(grad[~at_lo & ~at_up]) < 1e-4), grad
+        assert np.all(grad[at_lo] > -1e-4) and np.all(grad[at_up] < 1e-4), grad
+        reached += cost(x, target) < 1e-10
+    # from one seed an SQP ends in a local minimum of the pose error on some targets (sqpmethod over qrqp,
+    # ik_dataset's configuration, reached 80 of 100 here, IPOPT 95 in 150 times the time)
+    assert reached >= 15, reached

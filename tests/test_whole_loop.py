@@ -144,7 +144,7 @@ def test_an_unknown_generated_source_runs_under_a_lock_and_threads_refuse_it(pos
 
 
 def test_reentrant_refuses_a_source_it_does_not_know():
-    with pytest.raises(ValueError, match="0 data lines"):
+    with pytest.raises(ValueError, match="0 sqpmethod data lines"):
         whole_loop.reentrant("int f(void) { return 0; }")
     source = ("static struct casadi_sqpmethod_data casadi_f0_mem[1];\n"
               "  struct casadi_sqpmethod_data* d=&casadi_f0_mem[mem];\n")
@@ -153,8 +153,73 @@ def test_reentrant_refuses_a_source_it_does_not_know():
         whole_loop.reentrant(source + "static struct casadi_qrqp_data casadi_f1_mem[1];\n")
 
 
+DAQP_DATA = ("int casadi_daqp_init_mem(struct casadi_daqp_data* d) {\n  return 0;\n}\n"
+             "void casadi_daqp_free_mem(struct casadi_daqp_data* d) {\n}\n"
+             "static struct casadi_daqp_data casadi_f6_mem[1];\n"
+             "  struct casadi_daqp_data* d=&casadi_f6_mem[mem];\n")
+CALLS = ("    mid = casadi_f6_checkout();\n    flag = casadi_f6(d->arg, d->res, d->iw, d->w, mid);\n"
+         "    casadi_f6_release(mid);\n  mid = casadi_f0_checkout();\n  casadi_f0_release(mid);\n")
+
+
+def test_reentrant_moves_daqps_data_too_and_takes_no_memory_from_the_shared_pools():
+    source = ("static struct casadi_sqpmethod_data casadi_f0_mem[1];\n"
+              "  struct casadi_sqpmethod_data* d=&casadi_f0_mem[mem];\n") + DAQP_DATA + CALLS
+    patched = whole_loop.reentrant(source)
+    assert "struct casadi_daqp_data* d=&d_call;" in patched and "struct casadi_sqpmethod_data* d=&d_call;" in patched
+    # the pools' counters are shared by every thread (their checkout races); data on the stack needs no memory
+    assert "_checkout()" not in patched and "_release(mid)" not in patched
+    assert "flag = casadi_f6(d->arg, d->res, d->iw, d->w, 0);" in patched
+    # DAQP's data moves only where its generated init and free do nothing (all of it is set at each call)
+    busy = source.replace("{\n  return 0;\n}", "{\n  d->work = malloc(8);\n  return 0;\n}")
+    with pytest.raises(ValueError, match="casadi_daqp_data"):
+        whole_loop.reentrant(busy)
+
+
+@pytest.fixture(scope="module")
+def daqp_loop(pose_ik):
+    """The pose IK under setup("auto"): SQP over DAQP, its whole loop generated."""
+    return optas.CasADiSolver(pose_ik[1]).setup("auto")
+
+
+def test_auto_generates_the_loop_over_daqp_with_the_interpreted_plugins_answers(pose_ik, daqp_loop):
+    robot, opt = pose_ik
+    assert daqp_loop._options["qpsol"] == "daqp"
+    assert daqp_loop._fast.compiled == "solver loop and problem functions" and daqp_loop._fast.loop.thread_safe
+    interpreted = optas.CasADiSolver(opt).setup("sqpmethod", daqp_loop._options)
+    params, seeds, pin = targets(robot, 30, seed=21)
+    reached = 0
+    for i in range(30):
+        x = solve(daqp_loop, robot, params, seeds, i)
+        ok = daqp_loop.did_solve()
+        x_ref = solve(interpreted, robot, params, seeds, i)
+        assert ok == interpreted.did_solve()
+        if ok:  # the same iterates: the answers agree to rounding (compiled against interpreted functions)
+            np.testing.assert_allclose(x, x_ref, atol=1e-9)
+            pin.placements(x)
+            reached += np.linalg.norm(pin.transform(EE)[:3, 3] - params["p_target"][i]) < 1e-4
+    assert reached >= 27
+
+
+def test_threads_map_the_daqp_loop_bit_identically_to_serial(pose_ik, daqp_loop):
+    robot, _ = pose_ik
+    params, seeds, _ = targets(robot, 200, seed=23)
+    given = {f"{robot.get_name()}/q": seeds}
+    serial = daqp_loop.solve_batch(params, given, engine="serial")
+    assert serial.solved_fraction >= 0.9
+    for _ in range(3):
+        threads = daqp_loop.solve_batch(params, given, engine=optas.batch.Threads(2), chunk_size=50)
+        np.testing.assert_array_equal(threads.x, serial.x)
+        np.testing.assert_array_equal(threads.success, serial.success)
+
+
+def test_a_small_problem_gets_a_larger_instruction_budget():
+    # the fig-8 step with the manipulability term (7 variables, about 35,000 instructions: its Hessian)
+    assert whole_loop.instruction_budget(7) == whole_loop.MAX_INSTRUCTIONS_SMALL > whole_loop.MAX_INSTRUCTIONS
+    assert whole_loop.instruction_budget(51) == whole_loop.MAX_INSTRUCTIONS
+
+
 def test_a_large_problem_keeps_the_interpreted_loop(pose_ik, monkeypatch):
-    monkeypatch.setattr(whole_loop, "MAX_INSTRUCTIONS", 10)
+    monkeypatch.setattr(whole_loop, "MAX_INSTRUCTIONS_SMALL", 10)  # the pose IK has 7 variables
     solver = optas.CasADiSolver(pose_ik[1]).setup("sqpmethod", SQP, fast=True, compile=True)
     assert solver._fast.loop is None and solver._fast.compiled == "problem functions"
 

@@ -64,17 +64,11 @@ def solver_factories() -> Dict[str, Callable]:
 
 
 def fastest(opt):
-    """This project's fastest configuration: the fast path, compiled (C code cached on
+    """This project's fastest configuration, ``setup("auto")``: the fast path, compiled (C code cached on
     disk; the first run with the manipulability term spends about 10 s compiling its Hessian). DAQP for a QP
-    (the builder states the squared tolerances as linear bands, so
-    the plain task is one); SQP over DAQP with a regularised Hessian when the manipulability
-    term makes the cost nonconvex."""
-    if opt.is_cost_quadratic() and opt.is_constraints_linear():
-        return optas.CasADiSolver(opt).setup("daqp", fast=True, compile=True)
-    # Stationarity to 1e-5: with 1e-6, 2 of 2000 cycles stall at 1.15e-6 with a zero step.
-    options = C.sqp_quiet(qpsol="daqp", qpsol_options={"error_on_fail": False}, convexify_strategy="regularize",
-                          tol_du=1e-5)
-    return optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=True)
+    (the builder states the squared tolerances as linear bands, so the plain task is one); SQP over DAQP,
+    its whole loop generated, when the manipulability term makes the cost nonconvex."""
+    return optas.CasADiSolver(opt).setup("auto")
 
 
 #: Solvers left out of the manipulability runs unless asked for by name, and why.

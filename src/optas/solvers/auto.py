@@ -92,9 +92,13 @@ def _step_order(opt: Optimization, kind: str, stages: int) -> int:
         return 0
 
 
-#: SQP over a dense active-set QP, convexified by regularisation: the fig-8 IK step
-#: (7 variables, with the manipulability term) in 0.05 ms, every cycle solved.
-SQP_SMALL = {"qpsol": "daqp", "convexify_strategy": "regularize", "tol_du": 1e-5, "max_iter": 100}
+#: SQP over a dense active-set QP with eigen-reflect convexification: the fig-8 IK step (7 variables,
+#: with the manipulability term) in 55 µs, every cycle solved; the pose IK from the middle of the joint
+#: ranges in 0.13 ms, 200 of 200 targets solved. Regularising the Hessian instead solved the fig-8 steps
+#: in 52 µs but none of those targets (the iteration limit each time); and DAQP needs a primal tolerance
+#: of 1e-9 there (at its default 1e-6 sqpmethod stopped at a tiny step on 10 of the 200).
+SQP_SMALL = {"qpsol": "daqp", "convexify_strategy": "eigen-reflect", "tol_du": 1e-5, "max_iter": 100,
+             "qpsol_options": {"daqp": {"primal_tol": 1e-9}}}
 #: SQP over qrqp with eigen-reflect convexification: pose IK, trajectories of the arm and other
 #: problems of up to a few hundred variables whose cost is not quadratic (forward kinematics);
 #: eigen-reflect keeps qrqp's steps well posed where the exact Hessian is indefinite.
@@ -125,8 +129,8 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
     (lambda s: s.kind == "qp",
      Choice("highs", {}, True, False, "a large sparse QP: HiGHS")),
     (lambda s: s.stages == 1 and s.nx <= 50,
-     Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (regularised "
-                                                "Hessian)")),
+     Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (eigen-reflect "
+                                                "convexification)")),
     (lambda s: s.stages > 1 and s.nx <= 600 and s.quadratic_cost,
      Choice("sqpmethod", SQP_QUADRATIC_COST, True, True, "a trajectory of at most 600 variables with a quadratic "
                                                          "cost: SQP over qrqp (exact Hessian)")),

@@ -1,7 +1,7 @@
 """A small NLP's whole solve as one generated C function, which checks its own answer.
 
-CasADi generates C for sqpmethod's whole loop (over qrqp), problem functions
-and plugin together. On the KUKA LWR pose IK, from the middle of the joint
+CasADi generates C for sqpmethod's whole loop (over qrqp or DAQP), problem
+functions and plugin together. On the KUKA LWR pose IK, from the middle of the joint
 ranges, that loop solves in 0.61 ms against 1.19 ms for the interpreted loop
 over compiled problem functions (one process, interleaved), with the
 interpreted plugin's iterates (bit-identical without ``-march=native``, up to
@@ -18,7 +18,8 @@ rounding with it). Two things about that code decide how it is used:
   set at every call) in a static array, one slot per memory, and CasADi's
   thread map runs every thread on the same slot: two threads overwrite each
   other's pointers and crash (here, 7 of 8 runs of a 2-thread map of 2000
-  entries). :func:`reentrant` moves that struct onto the stack, which makes the
+  entries). DAQP's generated interface does the same with its own data.
+  :func:`reentrant` moves those structs onto the stack, which makes the
   function reentrant: its thread map then gives answers bit-identical to its
   serial map (60 of 60 runs). Where the generated source is not as expected,
   the library is compiled unpatched, every call holds its lock
@@ -26,7 +27,12 @@ rounding with it). Two things about that code decide how it is used:
 
 Only small problems get a generated loop: above :data:`MAX_INSTRUCTIONS`
 problem-function instructions, gcc's time grows while the loop's own overhead,
-which the generated code removes, becomes a small share of a solve.
+which the generated code removes, becomes a small share of a solve. That
+overhead is per call, not per instruction: the interpreted plugin reads the
+process CPU clock (a system call, 0.7 µs here) before and after every function
+and QP it calls, 16 times in a one-iteration solve. So problems of a few
+variables, solved in one or two iterations in a control loop, get a larger
+budget (:func:`instruction_budget`).
 """
 
 from __future__ import annotations
@@ -39,28 +45,38 @@ from typing import Any, Callable, Dict, NamedTuple, Optional, Union
 import casadi as cs
 import numpy as np
 
-from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags
+from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags, plugin_build_needs
 from ..optimization import Optimization, violation_measure
 
 #: problem-function instructions (the plugin's own f, g and derivative functions) up to which the whole
 #: loop is generated
 MAX_INSTRUCTIONS = LARGE_CODE
+#: variables up to which a problem gets :data:`MAX_INSTRUCTIONS_SMALL` instead
+SMALL_NX = 50
+#: the budget of a problem of at most SMALL_NX variables: the fig-8 step with the manipulability term (7
+#: variables, about 35,000 instructions, most of them its Hessian, one iteration per cycle) solves in
+#: 60 µs with its loop generated against 75 µs interpreted (1500 cycles, the same answers), after a
+#: first compile of 7.6 s
+MAX_INSTRUCTIONS_SMALL = 3 * LARGE_CODE
 #: NLP plugins whose whole loop CasADi generates here, and whose generated iterates equal the interpreted ones
 GENERATED_LOOP_NLP = ("sqpmethod",)
 
 
-#: QP plugins of sqpmethod whose generated code compiles here with nothing else (DAQP's needs its headers and
-#: library; its loop was no faster on the pose IK, and its generated data is static, so threads would be lost)
-GENERATED_QP = ("qrqp",)
-#: the plugin functions counted against MAX_INSTRUCTIONS
+#: QP plugins of sqpmethod whose generated code compiles here (DAQP's with the headers and static library
+#: of CasADi's wheel: codegen.plugin_build_needs)
+GENERATED_QP = ("qrqp", "daqp")
+#: the plugin functions counted against the instruction budget
 _PLUGIN_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_jac_fg", "nlp_hess_l")
 #: the stationarity bound for plugins that do not test ‖∇L‖ themselves: scaled by max(1, ‖∇f‖∞)
 STATIONARITY_TOL = 1e-6
 
-#: the generated line that points sqpmethod's data at its static slot
-_STATIC_DATA = re.compile(r"struct casadi_sqpmethod_data\* d=&(\w+)_mem\[mem\];")
+#: the generated line that points a plugin's data at its static slot: (data type, function)
+_STATIC_DATA = re.compile(r"struct (casadi_\w+_data)\* d=&(\w+)_mem\[mem\];")
+#: data types that may move onto the stack: sqpmethod's, whose every field its call sets, and DAQP's,
+#: when its generated init and free do nothing (:func:`_stack_safe`)
+_STACK_DATA = ("casadi_sqpmethod_data", "casadi_daqp_data")
 #: names the patch in the cache key (a new patch must get a new name)
-PATCH_ID = "optas-reentrant-sqpmethod-1"
+PATCH_ID = "optas-reentrant-sqpmethod-2"
 #: memories the generated library may hand out (its default is one: a second solver of the same problem
 #: in one process would fail to get one)
 MAX_MEMORIES = 256
@@ -80,17 +96,43 @@ class GeneratedLoop(NamedTuple):
 
 
 def reentrant(source: str) -> str:
-    """``source`` with sqpmethod's per-call data on the stack instead of its static slot.
+    """``source`` with the per-call data of sqpmethod (and of DAQP) on the stack instead of their
+    static slots, and no memory taken from those slots' pools for them: a pool's counters are
+    shared by every thread, and its checkout is not atomic.
 
     Raises:
-        ValueError: the source does not have exactly one such line, or it has other static data.
+        ValueError: the source does not have exactly one sqpmethod data line, it has other static
+            data, or DAQP's data is not free to move (:func:`_stack_safe`).
     """
-    patched, count = _STATIC_DATA.subn("struct casadi_sqpmethod_data d_call;\n"
-                                       "  struct casadi_sqpmethod_data* d=&d_call;", source)
-    others = [ln for ln in re.findall(r"^static struct [^;(]*;", patched, re.M) if "casadi_sqpmethod_data" not in ln]
+    moved = [(kind, fn) for kind, fn in _STATIC_DATA.findall(source) if kind in _STACK_DATA]
+    count = sum(kind == "casadi_sqpmethod_data" for kind, _ in moved)
+    others = [ln for ln in re.findall(r"^static struct [^;(]*;", source, re.M)
+              if not any(kind in ln for kind, _ in moved)]
     if count != 1 or others:
-        raise ValueError(f"unexpected generated sqpmethod: {count} data lines, other static data {others}")
-    return patched
+        raise ValueError(f"unexpected generated sqpmethod: {count} sqpmethod data lines, other static data {others}")
+    for kind, fn in moved:
+        if not _stack_safe(source, kind):
+            raise ValueError(f"unexpected generated {kind}: its init or free does more than nothing")
+        source = source.replace(f"struct {kind}* d=&{fn}_mem[mem];",
+                                f"struct {kind} d_call;\n  struct {kind}* d=&d_call;")
+        # its callers take no memory from the pool: the data is each call's own
+        source = re.sub(rf"mid = {fn}_checkout\(\);(\s*if \(mid<0\) return 1;)?\s*", "", source)
+        source = re.sub(rf"\b{fn}\(([^;]*), mid\);", rf"{fn}(\1, 0);", source)
+        source = re.sub(rf"\s*{fn}_release\(mid\);", "", source)
+        if re.search(rf"\b{fn}_checkout\(\)|\b{fn}_release\(", source.replace(f"void {fn}_release(", "")):
+            raise ValueError(f"unexpected generated {kind}: a call of {fn}'s pool this patch does not know")
+    return source
+
+
+def _stack_safe(source: str, kind: str) -> bool:
+    """True when ``kind``'s data keeps nothing between calls: sqpmethod's, or one whose generated
+    ``init_mem`` only returns 0 and whose ``free_mem`` is empty."""
+    if kind == "casadi_sqpmethod_data":
+        return True
+    stem = kind[: -len("_data")]
+    init = re.search(rf"int {stem}_init_mem\(struct {kind}\* d\) \{{\s*return 0;\s*\}}", source)
+    free = re.search(rf"void {stem}_free_mem\(struct {kind}\* d\) \{{\s*\}}", source)
+    return bool(init and free)
 
 
 _LOCKS: Dict[str, threading.Lock] = {}
@@ -157,6 +199,11 @@ class KKTTest(NamedTuple):
                 & (complementarity <= self.feasibility_tol))
 
 
+def instruction_budget(nx: int) -> int:
+    """Problem-function instructions up to which a problem of ``nx`` variables gets a generated loop."""
+    return MAX_INSTRUCTIONS_SMALL if nx <= SMALL_NX else MAX_INSTRUCTIONS
+
+
 def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callable[[dict], cs.Function],
                        options: dict) -> Optional[GeneratedLoop]:
     """The whole solve as a compiled library (:class:`GeneratedLoop`), or ``None`` where it is not
@@ -171,8 +218,11 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
     """
     if plugin_name not in GENERATED_LOOP_NLP:
         return None
-    if options.get("qpsol", "qpoases") not in GENERATED_QP:
+    qpsol = options.get("qpsol", "qpoases")
+    needs = plugin_build_needs(qpsol) if qpsol in GENERATED_QP else None
+    if needs is None:  # not generated here, or its headers and library are missing
         return None
+    extra_flags, libraries = needs
     # compiled derivative functions given as options are another library's: generated code cannot call them
     options = {k: v for k, v in options.items() if not isinstance(v, cs.Function)}
     plugin = make_plugin(dict(options, error_on_fail=False))
@@ -182,7 +232,7 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
             instructions += plugin.get_function(name).n_instructions()
         except RuntimeError:
             continue  # not used with these options
-    if instructions > MAX_INSTRUCTIONS:
+    if instructions > instruction_budget(opt.nx):
         return None
     sizes = [opt.nx, opt.np, opt.nx, opt.ng]
     z = cs.MX.sym("z", sum(sizes))
@@ -195,12 +245,12 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
     # named by its hash: the lock of a library is found by the function's name
     name = f"optas_nlp_loop_{function_hash(cs.Function('optas_nlp_loop', [z], out), flags)[:12]}"
     f = cs.Function(name, [z], out)
-    flags = (*flags, f"-DCASADI_MAX_NUM_THREADS={MAX_MEMORIES}")
+    flags = (*flags, *extra_flags, f"-DCASADI_MAX_NUM_THREADS={MAX_MEMORIES}")
     for patch in (reentrant, None):
         with warnings.catch_warnings():
             warnings.simplefilter("error", RuntimeWarning)  # a failed compile falls back, it does not half-work
             try:
-                compiled = compile_function(f, flags, patch=patch, patch_id=PATCH_ID)
+                compiled = compile_function(f, flags, patch=patch, patch_id=PATCH_ID, libraries=libraries)
             except ValueError:
                 continue  # not the source the patch expects: compile it as it is, used under a lock
             except (RuntimeError, RuntimeWarning):
