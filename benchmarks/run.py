@@ -160,6 +160,9 @@ def plan(args) -> list[dict]:
             for impl in (impls if s == "ipopt" else ["ours"]):
                 jobs.append(dict(group="arm_mpc", key=f"arm_mpc_{s}", impl=impl, script="arm_mpc.py",
                                  argv=["--solver", s, "--cycles", str(args.arm_cycles or (20 if quick else 200))]))
+        # the real-time iteration over HPIPM and over qrqp, interleaved in one process
+        jobs.append(dict(group="arm_mpc", key="arm_mpc_paired", impl="ours", script="arm_mpc_paired.py",
+                         argv=["--cycles", str(args.arm_cycles or (20 if quick else 300))]))
     return jobs
 
 
@@ -448,6 +451,15 @@ def targets_rows() -> list[list[str]]:
         if pub and pub.get("status") == "ok":
             r = stats_ms(pub)["median"] / t["median"]
             add(f"arm MPC {name}: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
+    paired = load("ours", "arm_mpc_paired")
+    if paired and paired.get("status") == "ok":  # one process, interleaved with qrqp's step
+        med, p99 = ({k: 1e3 * v for k, v in paired[w].items()} for w in ("median_s", "p99_s"))
+        add("arm MPC auto, real-time iterations, paired with qrqp's: median <= 1 ms",
+            f"{med['hpipm']:.2f} ms (qrqp {med['qrqp']:.2f})", med["hpipm"] <= 1.0)
+        add("arm MPC auto, real-time iterations, paired with qrqp's: p99 <= 2 ms",
+            f"{p99['hpipm']:.2f} ms (qrqp {p99['qrqp']:.2f})", p99["hpipm"] <= 2.0)
+        add("arm MPC auto, real-time iterations, paired: every cycle solved", solved_cell(paired),
+            all(paired["solved"]))
     return rows
 
 

@@ -208,3 +208,36 @@ def test_a_small_nlp_far_from_its_answer_is_solved_pose_ik_from_the_middle_of_th
     # from one seed an SQP ends in a local minimum of the pose error on some targets (sqpmethod over qrqp,
     # ik_dataset's configuration, reached 80 of 100 here, IPOPT 95 in 150 times the time)
     assert reached >= 15, reached
+
+
+@pytest.mark.parametrize("quartic,obstacle", [(True, True), (False, True), (True, False)])
+def test_real_time_iterations_on_a_trajectory_go_to_hpipm_in_step_order_and_reach_ipopts_optimum(quartic, obstacle):
+    opt = point_mass_plan(20, quartic, obstacle)
+    solver = optas.CasADiSolver(opt).setup("auto", real_time_iterations=1)
+    assert solver.picked.plugin == "sqpmethod" and solver._options["qpsol"] == "hpipm", solver.picked
+    assert "in step order" in solver.stage_structure and "HPIPM" in repr(solver)
+    # one SQP step per solve, each from the last answer at the same parameters: the iterates reach the
+    # optimum IPOPT finds, every one holding the constraints
+    seed = np.zeros((2, 20))
+    for _ in range(40):
+        solver.reset_initial_seed({"pm/y/x": seed})
+        seed = solver.solve()["pm/y"].full()
+        assert solver.did_solve(), solver.status
+    ref = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.tol": 1e-10})
+    y_ref = ref.solve()["pm/y"].full()
+    assert ref.did_solve()
+    np.testing.assert_allclose(seed, y_ref, atol=1e-5)
+
+
+def test_without_real_time_iterations_a_short_trajectory_keeps_its_sqp_rule():
+    opt = point_mass_plan(20, True, True)
+    assert choose(opt).options["qpsol"] == "qrqp"
+    assert choose(opt, real_time_iterations=1).options["qpsol"] == "hpipm"
+    assert choose(chain(5, True), real_time_iterations=1).options["qpsol"] == "daqp"  # one step: no trajectory
+
+
+def test_a_missing_qp_plugin_skips_its_rule(monkeypatch):
+    import optas.solvers.auto as auto
+
+    monkeypatch.setattr(auto, "_qp_available", lambda name: name != "hpipm")
+    assert choose(point_mass_plan(20, True, True), real_time_iterations=1).options["qpsol"] == "qrqp"

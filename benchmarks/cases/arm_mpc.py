@@ -28,10 +28,9 @@ def figure_eight(t, c):
     return [c[0], c[1] + 0.15 * math.sin(2 * math.pi * t / 4), c[2] + 0.08 * math.sin(4 * math.pi * t / 4)]
 
 
-def body(args):
+def build(optas):
+    """``(robot, name, opt, build_s)``: the arm MPC problem, written with the published API only."""
     import numpy as np
-
-    import optas
 
     t0 = time.perf_counter()
     robot = optas.RobotModel(urdf_filename=str(C.KUKA_URDF), time_derivs=[0, 1])
@@ -51,40 +50,66 @@ def body(args):
     b.add_cost_term("track", optas.sum2(optas.sum1((P - target) ** 2) * weights))
     b.add_cost_term("smooth", 1e-3 * optas.sumsqr(dQ))
     b.add_geq_inequality_constraint("obstacle", optas.sum1((P - optas.repmat(obs, 1, T)) ** 2), R_OBS ** 2)
-    opt = b.build()
-    t1 = time.perf_counter()
-    solver, desc = C.make_solver(optas, opt, args.solver, case="arm_mpc")
-    t2 = time.perf_counter()
+    return robot, name, b.build(), time.perf_counter() - t0
 
-    fk = robot.get_global_link_position_function(C.KUKA_EE)
-    q = np.deg2rad(C.KUKA_Q0_DEG)
-    dq = np.zeros(robot.ndof)
-    c = np.asarray(fk(q)).ravel()
-    obstacle = np.array(figure_eight(1.0, c))  # on the path
-    Qp, dQp = np.tile(q[:, None], (1, T)), np.zeros((robot.ndof, T))
-    cycle_s, cpu_s, solved, iters, err, clearance = [], [], [], [], [], []
-    for k in range(args.cycles):
-        t = k * DT
+
+class Controller:
+    """One closed loop: the plant starts at the case's start configuration, each :meth:`step` is one
+    control cycle (the shifted previous plan as seed, the plant moved to the plan's q₁, dq₁), and the
+    per-cycle records accumulate in :attr:`record` (the case's JSON fields)."""
+
+    def __init__(self, robot, name: str, solver):
+        import numpy as np
+
+        self.robot, self.name, self.solver = robot, name, solver
+        self.fk = robot.get_global_link_position_function(C.KUKA_EE)
+        self.q = np.deg2rad(C.KUKA_Q0_DEG)
+        self.dq = np.zeros(robot.ndof)
+        self.c = np.asarray(self.fk(self.q)).ravel()
+        self.obstacle = np.array(figure_eight(1.0, self.c))  # on the path
+        self.Qp, self.dQp = np.tile(self.q[:, None], (1, T)), np.zeros((robot.ndof, T))
+        self.k = 0
+        self.record = {key: [] for key in ("cycle_s", "cycle_cpu_s", "solved", "iterations", "pos_err_m",
+                                          "clearance_m")}
+
+    def step(self) -> None:
+        import numpy as np
+
+        name, solver, c = self.name, self.solver, self.c
+        t = self.k * DT
         tgt = np.array([figure_eight(t + DT * (i + 1), c) for i in range(T)]).T
         cpu = time.process_time()
         s = time.perf_counter()
-        solver.reset_initial_seed({f"{name}/q/x": np.hstack([Qp[:, 1:], Qp[:, -1:]]),
-                                   f"{name}/dq/x": np.hstack([dQp[:, 1:], dQp[:, -1:]])})
-        solver.reset_parameters({"q0": q, "dq0": dq, "target": tgt, "obs": obstacle})
+        solver.reset_initial_seed({f"{name}/q/x": np.hstack([self.Qp[:, 1:], self.Qp[:, -1:]]),
+                                   f"{name}/dq/x": np.hstack([self.dQp[:, 1:], self.dQp[:, -1:]])})
+        solver.reset_parameters({"q0": self.q, "dq0": self.dq, "target": tgt, "obs": self.obstacle})
         sol = solver.solve()
-        Qp, dQp = np.asarray(sol[f"{name}/q"]), np.asarray(sol[f"{name}/dq"])
+        self.Qp, self.dQp = np.asarray(sol[f"{name}/q"]), np.asarray(sol[f"{name}/dq"])
         e = time.perf_counter()
-        cpu_s.append(time.process_time() - cpu)
-        cycle_s.append(e - s)
-        solved.append(bool(solver.did_solve()))
-        iters.append(C.iterations(solver))
-        q, dq = Qp[:, 1].copy(), dQp[:, 1].copy()
-        p = np.asarray(fk(q)).ravel()
-        err.append(float(np.linalg.norm(p - np.array(figure_eight(t + DT, c)))))
-        clearance.append(float(np.linalg.norm(p - obstacle) - R_OBS))
-    return {"solver_desc": desc, "problem_type": type(opt).__name__, "build_s": t1 - t0, "setup_s": t2 - t1,
-            "cycle_s": cycle_s, "cycle_cpu_s": cpu_s, "solved": solved, "iterations": iters,
-            "pos_err_m": err, "clearance_m": clearance}
+        r = self.record
+        r["cycle_cpu_s"].append(time.process_time() - cpu)
+        r["cycle_s"].append(e - s)
+        r["solved"].append(bool(solver.did_solve()))
+        r["iterations"].append(C.iterations(solver))
+        self.q, self.dq = self.Qp[:, 1].copy(), self.dQp[:, 1].copy()
+        p = np.asarray(self.fk(self.q)).ravel()
+        r["pos_err_m"].append(float(np.linalg.norm(p - np.array(figure_eight(t + DT, c)))))
+        r["clearance_m"].append(float(np.linalg.norm(p - self.obstacle) - R_OBS))
+        self.k += 1
+
+
+def body(args):
+    import optas
+
+    robot, name, opt, build_s = build(optas)
+    t1 = time.perf_counter()
+    solver, desc = C.make_solver(optas, opt, args.solver, case="arm_mpc")
+    setup_s = time.perf_counter() - t1
+    loop = Controller(robot, name, solver)
+    for _ in range(args.cycles):
+        loop.step()
+    return {"solver_desc": desc, "problem_type": type(opt).__name__, "build_s": build_s, "setup_s": setup_s,
+            **loop.record}
 
 
 def main(argv=None):

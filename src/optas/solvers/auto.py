@@ -54,8 +54,9 @@ class Shape:
         stages: the most time steps of any model state (1 for a single-step problem).
         quadratic_cost: the cost is quadratic in the decision variables (its Hessian is constant).
         step_order: steps of the problem's optimal-control layout (:meth:`Optimization.stage_layout`),
-            looked for only in an NLP of at least :data:`~optas.stage_functions.MIN_STEPS` steps; 0 when
-            there is none (or it was not looked for).
+            looked for only in an NLP of at least :data:`~optas.stage_functions.MIN_STEPS` steps, or of
+            two with real-time iterations; 0 when there is none (or it was not looked for).
+        real_time: the solver takes real-time iterations (``setup(..., real_time_iterations=k)``).
     """
 
     kind: str
@@ -64,10 +65,11 @@ class Shape:
     stages: int
     quadratic_cost: bool = False
     step_order: int = 0
+    real_time: bool = False
 
 
-def shape_of(opt: Optimization) -> Shape:
-    """The :class:`Shape` of a built problem."""
+def shape_of(opt: Optimization, real_time: bool = False) -> Shape:
+    """The :class:`Shape` of a built problem (``real_time``: solved by real-time iterations)."""
     if opt.has_discrete_variables:
         kind = "minlp"
     elif opt.is_cost_quadratic() and opt.is_constraints_linear():
@@ -75,16 +77,18 @@ def shape_of(opt: Optimization) -> Shape:
     else:
         kind = "nlp"
     stages = max([slot.shape[1] for slot in opt.layout.x_aliases.values()] or [1])
-    return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()), _step_order(opt, kind, stages))
+    return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()),
+                 _step_order(opt, kind, stages, real_time), bool(real_time))
 
 
-def _step_order(opt: Optimization, kind: str, stages: int) -> int:
-    """Steps of ``opt``'s layout in step order (0: none), for a long NLP only: finding it costs
-    0.16 s at T = 200, which the solver that uses it (fatrop) would spend anyway."""
+def _step_order(opt: Optimization, kind: str, stages: int, real_time: bool = False) -> int:
+    """Steps of ``opt``'s layout in step order (0: none), for a long NLP or a controller's trajectory
+    only: finding it costs 0.04 s at T = 200, which the solver that uses it (fatrop, HPIPM) would
+    spend anyway."""
     from ..stage_functions import MIN_STEPS
     from ..stages import NotStaged
 
-    if kind != "nlp" or stages < MIN_STEPS:
+    if kind != "nlp" or stages < (2 if real_time else MIN_STEPS):
         return 0
     try:
         return len(opt.stage_layout().nx)
@@ -106,6 +110,18 @@ SQP_MEDIUM = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter"
 #: SQP over qrqp on the exact Hessian: trajectories with a quadratic cost and nonlinear constraints
 #: (the point-mass MPC with a moving obstacle: every cycle solved; with eigen-reflect 298 of 300).
 SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
+#: real-time iterations over HPIPM (acados' Riccati-recursion interior point) in step order: the arm MPC
+#: of the benchmarks (KUKA LWR, T = 20, 280 variables, a sphere obstacle at every step), 300 cycles, two
+#: rounds interleaved with qrqp: median 0.84 ms and p99 1.10 ms per cycle, every cycle solved, against
+#: 0.68–0.72 and 3.0–3.3 ms over qrqp (SQP_MEDIUM), whose active set grows by one obstacle row per
+#: iteration (~0.13 ms each) when the target passes behind the obstacle; the same tracking. Its
+#: "speed_abs" mode with residuals to 1e-9 and a first barrier parameter of 1: repeated real-time steps at
+#: fixed parameters then end within 3e-6 of IPOPT's optimum on the point-mass plans of the tests (1e-4 at
+#: the mode's own tolerances; residuals to 1e-10 took 5.7 ms a cycle). To convergence HPIPM's answers never
+#: met sqpmethod's tolerance, so this rule is for real-time iterations only.
+SQP_RTI_STEPS = {"qpsol": "hpipm", "convexify_strategy": "eigen-reflect",
+                 "qpsol_options": {"hpipm": {"mode": "speed_abs", "mu0": 1.0, "res_g_max": 1e-9, "res_b_max": 1e-9,
+                                             "res_d_max": 1e-9, "res_m_max": 1e-9}}}
 #: fatrop on a long plan in step order, to a tolerance of 1e-6 (IPOPT's acceptable level). At its
 #: default 1e-8 it stopped at a tiny step, reported as a failure, on 8 of 18 variants of the benchmarks'
 #: long-horizon plan (T = 50, 100, 200) whose active obstacle makes its Riccati recursion regularise
@@ -128,6 +144,10 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
      Choice("daqp", {}, True, True, "a QP of at most 400 variables: DAQP's dense active set")),
     (lambda s: s.kind == "qp",
      Choice("highs", {}, True, False, "a large sparse QP: HiGHS")),
+    (lambda s: s.real_time and s.step_order > 1 and s.nx <= 600,
+     Choice("sqpmethod", SQP_RTI_STEPS, True, True, "real-time iterations on a trajectory of at most 600 "
+                                                   "variables in step order: SQP over HPIPM (a Riccati "
+                                                   "recursion over the steps)")),
     (lambda s: s.stages == 1 and s.nx <= 50,
      Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (eigen-reflect "
                                                 "convexification)")),
@@ -151,11 +171,20 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
 )
 
 
-def choose(opt: Optimization) -> Choice:
-    """The configuration for ``opt`` (see :data:`RULES`); ``compile`` only where a C compiler exists."""
-    shape = shape_of(opt)
+def _qp_available(name: str) -> bool:
+    from .casadi_solver import _available
+
+    return _available("qp", name)
+
+
+def choose(opt: Optimization, real_time_iterations: int = 0) -> Choice:
+    """The configuration for ``opt`` (see :data:`RULES`), solved by ``real_time_iterations`` SQP steps
+    per solve (0: to convergence); ``compile`` only where a C compiler exists, and a rule whose inner
+    QP plugin is not installed is passed over."""
+    shape = shape_of(opt, real_time=bool(real_time_iterations))
     for test, choice in RULES:
-        if test(shape):
+        qpsol = choice.options.get("qpsol")
+        if test(shape) and (qpsol is None or _qp_available(qpsol)):
             compiled = choice.compile and find_compiler() is not None
             reason = choice.reason + ("" if compiled or not choice.compile else " (no C compiler: interpreted)")
             return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason, choice.rescue)

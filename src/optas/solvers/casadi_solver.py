@@ -28,6 +28,17 @@ from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_categor
 #: NLP plugins handed the problem in step order when it has an optimal-control layout
 #: (:mod:`optas.stages`), unless the caller sets ``structure_detection`` itself
 STAGED_PLUGINS = ("fatrop",)
+#: QP plugins of sqpmethod that take the steps of a trajectory (its problem then in step order)
+STAGED_QP = ("hpipm",)
+
+
+def _takes_steps(plugin: str, user: Mapping) -> bool:
+    """True when ``plugin`` (with the user's options) gets a trajectory in step order: fatrop, and
+    sqpmethod over HPIPM, unless the user states the structure."""
+    if plugin in STAGED_PLUGINS:
+        return "structure_detection" not in user
+    inner = dict(user.get("qpsol_options", {}))
+    return plugin == "sqpmethod" and user.get("qpsol") in STAGED_QP and "N" not in inner
 NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
                "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
 QP_PLUGINS = ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "gurobi", "cplex", "hpipm",
@@ -152,7 +163,8 @@ class CasADiSolver(Solver):
         if solver_name == "auto":
             from .auto import choose
 
-            self.picked = choose(self.opt)
+            self.picked = choose(self.opt, real_time_iterations=real_time_iterations
+                                 if isinstance(real_time_iterations, (int, np.integer)) else 0)
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
             rescue = rescue if rescue is not None else (self.picked.rescue or None)
             solver_options = merge_under(self.picked.options, dict(solver_options or {}))
@@ -185,7 +197,7 @@ class CasADiSolver(Solver):
             self._setup_qp(solver_name, options, is_mi)
         elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
             self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast),
-                            staged=solver_name in STAGED_PLUGINS and "structure_detection" not in user)
+                            staged=_takes_steps(solver_name, user))
         else:
             plugins = available_plugins()
             raise UnknownSolverError(
@@ -317,17 +329,23 @@ class CasADiSolver(Solver):
         return library
 
     def _stage_layout(self, name: str, options: dict) -> Optional[StageLayout]:
-        """The problem in step order for ``name`` (fatrop), its structure options set; ``None`` (and
-        :attr:`stage_structure` says why) when the problem has no optimal-control layout."""
+        """The problem in step order for ``name`` (fatrop, or sqpmethod over HPIPM), its structure options
+        set; ``None`` (and :attr:`stage_structure` says why) when the problem has no optimal-control layout."""
         try:
             layout = self.opt.stage_layout()
         except NotStaged as e:
             self.stage_structure = f"none ({e})"
             return None
-        options.update(structure_detection="manual", nx=list(layout.nx), nu=list(layout.nu), ng=list(layout.ng),
-                       N=layout.N, equality=[bool(e) for e in self.opt.is_equality_row[layout.g_order]])
+        if name in STAGED_PLUGINS:
+            options.update(structure_detection="manual", nx=list(layout.nx), nu=list(layout.nu),
+                           ng=list(layout.ng), N=layout.N,
+                           equality=[bool(e) for e in self.opt.is_equality_row[layout.g_order]])
+        else:  # sqpmethod's QP plugin (STAGED_QP): CasADi's HPIPM interface allows no controls on the last
+            # step, so an empty step follows it
+            options["qpsol_options"] = dict(options.get("qpsol_options", {}), N=layout.N + 1,
+                                            nx=[*layout.nx, 0], nu=[*layout.nu, 0], ng=[*layout.ng, 0])
         self.stage_structure = (f"{layout.N + 1} steps of {max(layout.nx)} states and {max(layout.nu)} controls, "
-                                "in step order")
+                                f"in step order{' for ' + options['qpsol'] if name not in STAGED_PLUGINS else ''}")
         return layout
 
     def _setup_qp(self, name: str, options: dict, is_mi: bool) -> None:
