@@ -30,15 +30,6 @@ from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_categor
 STAGED_PLUGINS = ("fatrop",)
 #: QP plugins of sqpmethod that take the steps of a trajectory (its problem then in step order)
 STAGED_QP = ("hpipm",)
-
-
-def _takes_steps(plugin: str, user: Mapping) -> bool:
-    """True when ``plugin`` (with the user's options) gets a trajectory in step order: fatrop, and
-    sqpmethod over HPIPM, unless the user states the structure."""
-    if plugin in STAGED_PLUGINS:
-        return "structure_detection" not in user
-    inner = dict(user.get("qpsol_options", {}))
-    return plugin == "sqpmethod" and user.get("qpsol") in STAGED_QP and "N" not in inner
 NLP_PLUGINS = ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "alpaqa", "sleqp",
                "feasiblesqpmethod", "knitro", "snopt", "worhp", "scpgen", "qrsqp", "madnlp")
 QP_PLUGINS = ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "gurobi", "cplex", "hpipm",
@@ -65,6 +56,15 @@ def _available(kind: str, name: str) -> bool:
         return bool(cs.has_nlpsol(name) if kind == "nlp" else cs.has_conic(name))
     except Exception:
         return False
+
+
+def _takes_steps(plugin: str, user: Mapping) -> bool:
+    """True when ``plugin`` (with the user's options) gets a trajectory in step order: fatrop, and
+    sqpmethod over HPIPM, unless the user states the structure."""
+    if plugin in STAGED_PLUGINS:
+        return "structure_detection" not in user
+    inner = dict(user.get("qpsol_options", {}))
+    return plugin == "sqpmethod" and user.get("qpsol") in STAGED_QP and "N" not in inner
 
 
 #: NLP plugins whose step count bounds a solve (``real_time_iterations``)
@@ -116,7 +116,8 @@ class CasADiSolver(Solver):
                 :attr:`picked`), an NLP plugin (``"ipopt"``, ``"sqpmethod"``, ``"bonmin"``, ...) or a
                 QP plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
                 ``"fatrop"`` gets a trajectory in step order (:mod:`optas.stages`,
-                :attr:`stage_structure`) unless ``structure_detection`` is among the options.
+                :attr:`stage_structure`) unless ``structure_detection`` is among the options, and so
+                does ``"sqpmethod"`` with ``qpsol: "hpipm"`` unless HPIPM's ``N`` is.
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
