@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -43,6 +44,10 @@ LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for 
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
 # fast = setup("auto"); auto-rti: setup("auto", real_time_iterations=1); the published package runs IPOPT only
 ARM_MPC_SOLVERS = ("ipopt", "fast", "auto-rti")
+#: rounds of the T = 200 long-horizon cases behind issue 16's ratios (one case process each, the
+#: repeated cases in turn; their phase times are the medians): a single run of a 0.5 s build and setup
+#: moved by ±15 % with this machine's minute
+LH_ROUNDS = 3
 #: issue 16: compile=True on a T = 200 plan finishes compiling within this
 COMPILE_BUDGET_S = 20.0
 
@@ -128,13 +133,15 @@ def plan(args) -> list[dict]:
             for T in Ts:
                 for impl in impls:
                     jobs.append(dict(group="long_horizon", key=f"lh_{s}_T{T}", impl=impl,
-                                     script="long_horizon.py", argv=["--solver", s, "--T", str(T)]))
+                                     script="long_horizon.py", argv=["--solver", s, "--T", str(T)],
+                                     repeat=LH_ROUNDS if T == 200 and not quick else 1))
         # issue 16, item 3: setup("auto") up to T = 800 (linear in T), and compile=True at T = 200, whose 20 s
         # compile budget gets a timeout of its own. "auto" compiles a long plan (cached on disk): its rows are
         # timed with the library cached, as every run after a machine's first; the first use is a row of its own
         for T in Ts + ([] if quick or args.T else [800]):
             jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
-                             argv=["--solver", "fast", "--T", str(T)], warm_cache=True))
+                             argv=["--solver", "fast", "--T", str(T)], warm_cache=True,
+                             repeat=LH_ROUNDS if T == 200 and not quick else 1))
         if 200 in Ts:
             jobs.append(dict(group="long_horizon", key="lh_fast-cold_T200", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", "200"], timeout=COMPILE_BUDGET_S * 6,
@@ -182,53 +189,91 @@ def run_jobs(jobs, pythons, args) -> None:
     for i, job in enumerate(jobs, 1):
         out = json_path(job)
         out.parent.mkdir(parents=True, exist_ok=True)
-        py = pythons[job["impl"]]
-        cmd = ([taskset, "-c", str(args.core)] if taskset else []) + [
-            py, str(CASES / job["script"]), *job["argv"], "--json", str(out)]
-        label = f"[{i:>2}/{n}] {job['key']:<24} {job['impl']:<9}"
-        print(label, end=" ", flush=True)
-        t0 = time.perf_counter()
-        if out.exists():
-            out.unlink()
-        limit = job.get("timeout", args.timeout)
-        # its own process group: a timeout kills the case and its children (gcc), which would otherwise
-        # keep a core busy under every later case
-        job_env = env
-        cold = None
-        if job.get("cold_compile"):  # a compile budget is measured from an empty cache, never a warm one
-            cold = tempfile.TemporaryDirectory(prefix="optas_cold_cache_")
-            job_env = dict(env, OPTAS_CACHE_DIR=cold.name)
-        if job.get("warm_cache"):  # an untimed run first, which compiles what is not cached yet
-            try:
-                subprocess.run(cmd[:-2] + ["--json", str(out.with_suffix(".warmup.json"))], capture_output=True,
-                               env=job_env, cwd=ROOT, timeout=limit)
-            except subprocess.TimeoutExpired:
-                pass  # the timed run below meets the same limit and reports it
-            out.with_suffix(".warmup.json").unlink(missing_ok=True)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=job_env,
-                                cwd=ROOT, start_new_session=True)
-        try:
-            _, err = proc.communicate(timeout=limit)
-            code = proc.returncode
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
-            code, err = "timeout", f"timed out after {limit} s"
-            out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
-        dt = time.perf_counter() - t0
-        if cold is not None:
-            cold.cleanup()
-        status = "?"
-        if out.exists():
-            d = json.loads(out.read_text())
-            status = d.get("status", "?")
-            if status != "ok":
-                status += f" ({d.get('reason', '')[:90]})"
-        else:
-            status = f"error (exit {code}, no JSON): {err.strip().splitlines()[-1] if err.strip() else ''}"
-            out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": status}))
-        print(f"{dt:7.1f} s  {status}", flush=True)
+        print(f"[{i:>2}/{n}] {job['key']:<24} {job['impl']:<9}", end=" ", flush=True)
+        run_case(job, out, pythons, args, env, taskset)
+    # jobs with "repeat": further rounds, the repeated jobs in turn, so that drift falls on each alike;
+    # their phase times are then the median over the rounds (merge_repeats)
+    repeated = [job for job in jobs if job.get("repeat", 1) > 1]
+    for r in range(1, max([job["repeat"] for job in repeated] or [1])):
+        for job in repeated:
+            if r < job["repeat"]:
+                print(f"[round {r + 1}] {job['key']:<24} {job['impl']:<9}", end=" ", flush=True)
+                run_case(job, json_path(job).with_suffix(f".round{r + 1}.json"), pythons, args, env, taskset)
+    for job in repeated:
+        merge_repeats(json_path(job), job["repeat"])
     print(f"all cases: {time.perf_counter() - t_all:.0f} s", flush=True)
+
+
+def run_case(job, out: Path, pythons, args, env, taskset) -> None:
+    """One case process for ``job``, its JSON written to ``out`` (an error JSON when it fails)."""
+    py = pythons[job["impl"]]
+    cmd = ([taskset, "-c", str(args.core)] if taskset else []) + [
+        py, str(CASES / job["script"]), *job["argv"], "--json", str(out)]
+    t0 = time.perf_counter()
+    if out.exists():
+        out.unlink()
+    limit = job.get("timeout", args.timeout)
+    # its own process group: a timeout kills the case and its children (gcc), which would otherwise
+    # keep a core busy under every later case
+    job_env = env
+    cold = None
+    if job.get("cold_compile"):  # a compile budget is measured from an empty cache, never a warm one
+        cold = tempfile.TemporaryDirectory(prefix="optas_cold_cache_")
+        job_env = dict(env, OPTAS_CACHE_DIR=cold.name)
+    if job.get("warm_cache"):  # an untimed run first, which compiles what is not cached yet
+        try:
+            subprocess.run(cmd[:-2] + ["--json", str(out.with_suffix(".warmup.json"))], capture_output=True,
+                           env=job_env, cwd=ROOT, timeout=limit)
+        except subprocess.TimeoutExpired:
+            pass  # the timed run below meets the same limit and reports it
+        out.with_suffix(".warmup.json").unlink(missing_ok=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=job_env,
+                            cwd=ROOT, start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=limit)
+        code = proc.returncode
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        code, err = "timeout", f"timed out after {limit} s"
+        out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": err}))
+    dt = time.perf_counter() - t0
+    if cold is not None:
+        cold.cleanup()
+    status = "?"
+    if out.exists():
+        d = json.loads(out.read_text())
+        status = d.get("status", "?")
+        if status != "ok":
+            status += f" ({d.get('reason', '')[:90]})"
+    else:
+        status = f"error (exit {code}, no JSON): {err.strip().splitlines()[-1] if err.strip() else ''}"
+        out.write_text(json.dumps({"case": job["key"], "status": "error", "reason": status}))
+    print(f"{dt:7.1f} s  {status}", flush=True)
+
+
+#: fields of a long-horizon JSON that merge_repeats takes the median of
+PHASES = ("build_s", "setup_s", "solve_s", "build_cpu_s", "setup_cpu_s", "solve_cpu_s")
+
+
+def merge_repeats(out: Path, rounds: int) -> None:
+    """Fold the rounds of a repeated case into ``out``: its phase times the median over the rounds that
+    ran (each round's own kept as ``<phase>_rounds``), solved only where every round solved."""
+    paths = [out] + [out.with_suffix(f".round{r}.json") for r in range(2, rounds + 1)]
+    runs = [json.loads(p.read_text()) for p in paths if p.exists()]
+    for p in paths[1:]:
+        p.unlink(missing_ok=True)
+    ok = [d for d in runs if d.get("status") == "ok"]
+    if not ok:
+        return
+    merged = dict(ok[0])
+    for key in PHASES:
+        if all(key in d for d in ok):
+            values = [d[key] for d in ok]
+            merged[key], merged[f"{key}_rounds"] = statistics.median(values), values
+    merged["did_solve"] = all(d.get("did_solve", True) for d in ok)
+    merged["rounds"] = len(ok)
+    out.write_text(json.dumps(merged))
 
 
 # --------------------------------------------------------------------------
@@ -345,15 +390,17 @@ def long_horizon_targets() -> list[list[str]]:
     if ok(pub) and ok(ours):
         r_bs = (phase(pub, "build") + phase(pub, "setup")) / (phase(ours, "build") + phase(ours, "setup"))
         r_solve = phase(pub, "solve") / phase(ours, "solve")
-        rows.append(["long horizon T=200 auto: build + setup >= 10x the published IPOPT (library cached)",
+        rounds = min(ours.get("rounds", 1), pub.get("rounds", 1))
+        medians = f" (median of {rounds} rounds)" if rounds > 1 else ""
+        rows.append([f"long horizon T=200 auto: build + setup >= 10x the published IPOPT (library cached){medians}",
                      f"{r_bs:.1f}x", "yes" if r_bs >= 10 else "NO"])
         cold = load("ours", "lh_fast-cold_T200")
         if ok(cold):  # wall clock for both: the first use's compile runs in gcc, outside the case's CPU clock
             first = cold["build_s"] + cold["setup_s"]
             rows.append(["(first use) long horizon T=200 auto, empty cache: build + setup, wall",
                          f"{first:.1f} s ({(pub['build_s'] + pub['setup_s']) / first:.1f}x the published)", "—"])
-        rows.append(["long horizon T=200 auto: solve >= 20x the published IPOPT", f"{r_solve:.1f}x",
-                     "yes" if r_solve >= 20 else "NO"])
+        rows.append([f"long horizon T=200 auto: solve >= 20x the published IPOPT{medians}",
+                     f"{r_solve:.1f}x", "yes" if r_solve >= 20 else "NO"])
         if "cost" in pub and "cost" in ours:
             rel = abs(ours["cost"] - pub["cost"]) / max(abs(pub["cost"]), 1e-12)
             same = rel <= 0.01 and ours["did_solve"]

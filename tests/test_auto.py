@@ -241,3 +241,34 @@ def test_a_missing_qp_plugin_skips_its_rule(monkeypatch):
 
     monkeypatch.setattr(auto, "_qp_available", lambda name: name != "hpipm")
     assert choose(point_mass_plan(20, True, True), real_time_iterations=1).options["qpsol"] == "qrqp"
+
+
+def test_a_second_setup_of_a_long_plan_loads_the_saved_solver_and_solves_the_same(long_plan_cache, monkeypatch):
+    # CasADi's fatrop interface sets up in time quadratic in the steps (0.17 s at T = 200, 2.4 s at
+    # T = 800): the plugin made from a cached library is saved beside it, and later setups load it
+    import casadi as cs
+
+    import optas.codegen as codegen
+
+    monkeypatch.setenv("OPTAS_CACHE_DIR", long_plan_cache)
+    opt = point_mass_plan(160, True, obstacle=True)
+    first = optas.CasADiSolver(opt).setup("auto")
+    y_first = first.solve()["pm/y"].full()
+    assert first.did_solve(), first.status
+    saved = sorted(codegen.cache_dir().glob("*_fatrop_*.casadi"))
+    assert saved, "no saved fatrop solver in the cache"
+
+    made = []
+    real_nlpsol = cs.nlpsol
+    monkeypatch.setattr(cs, "nlpsol", lambda *a: made.append(a[1]) or real_nlpsol(*a))
+    again = optas.CasADiSolver(opt).setup("auto")
+    y_again = again.solve()["pm/y"].full()
+    assert "fatrop" not in made  # loaded, not made again
+    np.testing.assert_array_equal(y_again, y_first)
+    assert again.status.status == first.status.status
+
+    for path in saved:  # a damaged file is made again, not trusted
+        path.write_text("not a serialized function")
+    third = optas.CasADiSolver(opt).setup("auto")
+    np.testing.assert_array_equal(third.solve()["pm/y"].full(), y_first)
+    assert "fatrop" in made

@@ -133,7 +133,8 @@ FATROP_LONG = {"fatrop": {"tolerance": 1e-6}}
 #: steps up to which a plan goes to fatrop: CasADi's fatrop interface takes time quadratic in the
 #: steps to set up from a compiled library (0.17, 0.80 and 2.4 s at T = 200, 400 and 800). Setup and
 #: solve together, at T = 800 fatrop was the faster (4.8 s against IPOPT's 6.7 s), at T = 1600 IPOPT
-#: (10.6 s against 15.7 s, fatrop's setup alone 14 s)
+#: (10.6 s against 15.7 s, fatrop's setup alone 14 s). The quadratic setup is paid once per problem
+#: (codegen.nlpsol_from_library saves the set-up plugin), but a first use above 1000 steps would be long
 FATROP_MAX_STEPS = 1000
 
 #: (test, choice) rows, first match wins

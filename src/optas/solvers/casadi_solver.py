@@ -285,7 +285,9 @@ class CasADiSolver(Solver):
 
         self._step_order = StepOrder(layout) if layout is not None else None
         if library is not None:
-            self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, str(library), opts)
+            from ..codegen import nlpsol_from_library
+
+            self._make_plugin = lambda opts: nlpsol_from_library(name, library, opts)
         else:
             self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
         # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
