@@ -44,9 +44,9 @@ LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for 
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
 # fast = setup("auto"); auto-rti: setup("auto", real_time_iterations=1); the published package runs IPOPT only
 ARM_MPC_SOLVERS = ("ipopt", "fast", "auto-rti")
-#: rounds of the T = 200 long-horizon cases behind issue 16's ratios (one case process each, the
-#: repeated cases in turn; their phase times are the medians): a single run of a 0.5 s build and setup
-#: moved by ±15 % with this machine's minute
+#: rounds of the long-horizon cases behind issue 16's ratios and fits (T = 200 for both packages, every
+#: T of ours; one case process each, the repeated cases in turn; their phase times are the medians): a
+#: single run of a 0.5 s build and setup moved by ±15 % with this machine's minute
 LH_ROUNDS = 3
 #: issue 16: compile=True on a T = 200 plan finishes compiling within this
 COMPILE_BUDGET_S = 20.0
@@ -141,7 +141,7 @@ def plan(args) -> list[dict]:
         for T in Ts + ([] if quick or args.T else [800]):
             jobs.append(dict(group="long_horizon", key=f"lh_fast_T{T}", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", str(T)], warm_cache=True,
-                             repeat=LH_ROUNDS if T == 200 and not quick else 1))
+                             repeat=1 if quick else LH_ROUNDS))
         if 200 in Ts:
             jobs.append(dict(group="long_horizon", key="lh_fast-cold_T200", impl="ours", script="long_horizon.py",
                              argv=["--solver", "fast", "--T", "200"], timeout=COMPILE_BUDGET_S * 6,
@@ -429,6 +429,12 @@ def long_horizon_targets() -> list[list[str]]:
         linear = all(k is not None and k <= 1.2 for k in ks + [k_mem])
         rows.append(["long horizon auto, T=50..800: time and memory linear in T (fitted k <= 1.2)", shown,
                      "yes" if linear else "NO"])
+        iters = [(T, phase(d, "solve") / d["iterations"]) for T, d in fast if (d.get("iterations") or 0) > 0]
+        if len(iters) == len(fast):  # the solver's own work: longer plans also take more iterations
+            k_iter = fit_exponent([T for T, _ in iters], [t for _, t in iters])
+            counts = "/".join(str(d["iterations"]) for _, d in fast)
+            rows.append(["(route) long horizon auto, T=50..800: solve time per iteration, fitted k",
+                         f"{k_iter:.2f} (iterations {counts})", "—"])
     comp = load("ours", "lh_ipopt-compiled_T200")
     if comp is not None:
         if ok(comp):
