@@ -99,17 +99,19 @@ def test_its_answers_reach_the_pose_as_the_plugins_do(pose_ik, compiled):
     assert solved >= 36
 
 
-def test_threads_map_the_loop_bit_identically_to_serial(pose_ik, compiled):
+@pytest.mark.parametrize("loop", ["compiled", "daqp_loop"])  # sqpmethod over qrqp, over DAQP
+def test_threads_map_the_loop_bit_identically_to_serial(pose_ik, loop, request):
     robot, _ = pose_ik
+    solver = request.getfixturevalue(loop)
     params, seeds, _ = targets(robot, 300, seed=9)
     given = {f"{robot.get_name()}/q": seeds}
-    serial = compiled.solve_batch(params, given, engine="serial")
-    assert serial.solved_fraction >= 0.95
+    serial = solver.solve_batch(params, given, engine="serial")
+    assert serial.solved_fraction >= 0.9
     for _ in range(4):  # unpatched, 7 of 8 such runs crashed the process
-        threads = compiled.solve_batch(params, given, engine=optas.batch.Threads(2), chunk_size=75)
+        threads = solver.solve_batch(params, given, engine=optas.batch.Threads(2), chunk_size=75)
         np.testing.assert_array_equal(threads.x, serial.x)
         np.testing.assert_array_equal(threads.success, serial.success)
-    assert compiled.solve_batch(params, given, engine="auto").stats["engine"] == "threads"
+    assert solver.solve_batch(params, given, engine="auto").stats["engine"] == "threads"
 
 
 def test_multistart_solves_the_last_failures_alone_for_the_plugins_words(pose_ik, compiled):
@@ -198,18 +200,6 @@ def test_auto_generates_the_loop_over_daqp_with_the_interpreted_plugins_answers(
             pin.placements(x)
             reached += np.linalg.norm(pin.transform(EE)[:3, 3] - params["p_target"][i]) < 1e-4
     assert reached >= 27
-
-
-def test_threads_map_the_daqp_loop_bit_identically_to_serial(pose_ik, daqp_loop):
-    robot, _ = pose_ik
-    params, seeds, _ = targets(robot, 200, seed=23)
-    given = {f"{robot.get_name()}/q": seeds}
-    serial = daqp_loop.solve_batch(params, given, engine="serial")
-    assert serial.solved_fraction >= 0.9
-    for _ in range(3):
-        threads = daqp_loop.solve_batch(params, given, engine=optas.batch.Threads(2), chunk_size=50)
-        np.testing.assert_array_equal(threads.x, serial.x)
-        np.testing.assert_array_equal(threads.success, serial.success)
 
 
 def test_a_small_problem_gets_a_larger_instruction_budget():

@@ -278,7 +278,7 @@ def compiled_dependencies(key_function: cs.Function, make_nlp: Callable[[], dict
     return _build_library([], key, "optas_deps", DEPENDENCY_FLAGS, verbose, write_source=write)
 
 
-def _plain(value):
+def _plain(value: object) -> object:
     """NumPy numbers and arrays as JSON (anything else is not plain data)."""
     import numpy as np
 
