@@ -272,3 +272,15 @@ def test_a_second_setup_of_a_long_plan_loads_the_saved_solver_and_solves_the_sam
     third = optas.CasADiSolver(opt).setup("auto")
     np.testing.assert_array_equal(third.solve()["pm/y"].full(), y_first)
     assert "fatrop" in made
+
+
+@pytest.mark.parametrize("real_time", [0, 1])
+def test_a_qp_plugin_of_the_users_under_auto_drops_the_rules_settings_for_its_own(real_time):
+    # the rule's DAQP (small NLP) or HPIPM (real-time trajectory) settings are not passed to qrqp
+    opt = point_mass_plan(20, True, True) if real_time else chain(5, True)
+    solver = optas.CasADiSolver(opt).setup("auto", {"qpsol": "qrqp"}, real_time_iterations=real_time)
+    assert solver._options["qpsol"] == "qrqp"
+    assert not {"daqp", "hpipm", "N"} & set(solver._options["qpsol_options"])
+    if not real_time:  # (one step from a zero seed need not hold the plan's bounds)
+        solver.solve()
+        assert solver.did_solve(), solver.status

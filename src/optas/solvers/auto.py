@@ -172,6 +172,19 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
 )
 
 
+def options_under(choice: Choice, user: Dict) -> Dict:
+    """The options ``setup("auto", user)`` creates ``choice``'s plugin with: the user's over the
+    rule's, one level down; a QP plugin of the user's own gets none of the rule's settings for its
+    QP plugin (DAQP's tolerances, HPIPM's mode)."""
+    from .casadi_options import merge_under
+
+    rule = {k: (dict(v) if isinstance(v, dict) else v) for k, v in choice.options.items()}
+    theirs = user.get("qpsol")
+    if theirs is not None and theirs != rule.get("qpsol"):
+        rule.get("qpsol_options", {}).pop(rule.get("qpsol"), None)
+    return merge_under(rule, dict(user))
+
+
 def _qp_available(name: str) -> bool:
     from .casadi_solver import _available
 

@@ -16,7 +16,6 @@ from ..stages import NotStaged, StageLayout
 from .base import Solver
 from .casadi_options import (
     NO_ITERATE_WHEN_INFEASIBLE,
-    merge_under,
     native_stdout_silenced,
     plugin_options,
     plugin_stats,
@@ -162,13 +161,13 @@ class CasADiSolver(Solver):
         self.mapped_steps = ""
         user_options = dict(solver_options or {})
         if solver_name == "auto":
-            from .auto import choose
+            from .auto import choose, options_under
 
             self.picked = choose(self.opt, real_time_iterations=real_time_iterations
                                  if isinstance(real_time_iterations, (int, np.integer)) else 0)
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
             rescue = rescue if rescue is not None else (self.picked.rescue or None)
-            solver_options = merge_under(self.picked.options, dict(solver_options or {}))
+            solver_options = options_under(self.picked, dict(solver_options or {}))
         if compile and not fast:
             raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         if feasibility_tol is not None:
