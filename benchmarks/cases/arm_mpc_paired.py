@@ -37,9 +37,10 @@ def body(args):
     qrqp = optas.CasADiSolver(opt).setup("sqpmethod", QRQP_STEP, fast=True, compile=True, real_time_iterations=1)
     loops = {"hpipm": arm_mpc.Controller(robot, name, auto), "qrqp": arm_mpc.Controller(robot, name, qrqp)}
     order = list(loops)
-    for b in range(max(1, args.cycles // args.block)):
+    block = max(1, min(args.block, args.cycles))
+    for b in range(max(1, args.cycles // block)):
         for key in (order if b % 2 == 0 else order[::-1]):
-            for _ in range(args.block):
+            for _ in range(block):
                 loops[key].step()
     times = {k: np.array(loop.record["cycle_cpu_s"]) for k, loop in loops.items()}
     out = {"solver_desc": f"{desc}; paired with qrqp's step", "build_s": build_s, "setup_s": setup_s,
