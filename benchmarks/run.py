@@ -204,7 +204,7 @@ def run_jobs(jobs, pythons, args) -> None:
     print(f"all cases: {time.perf_counter() - t_all:.0f} s", flush=True)
 
 
-def run_case(job, out: Path, pythons, args, env, taskset) -> None:
+def run_case(job: dict, out: Path, pythons: dict, args, env: dict, taskset: str | None) -> None:
     """One case process for ``job``, its JSON written to ``out`` (an error JSON when it fails)."""
     py = pythons[job["impl"]]
     cmd = ([taskset, "-c", str(args.core)] if taskset else []) + [

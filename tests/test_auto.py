@@ -282,5 +282,7 @@ def test_a_qp_plugin_of_the_users_under_auto_drops_the_rules_settings_for_its_ow
     assert solver._options["qpsol"] == "qrqp"
     assert not {"daqp", "hpipm", "N"} & set(solver._options["qpsol_options"])
     if not real_time:  # (one step from a zero seed need not hold the plan's bounds)
-        solver.solve()
+        y = solver.solve()["m/y"].full()
         assert solver.did_solve(), solver.status
+        ref = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.tol": 1e-10})
+        np.testing.assert_allclose(y, ref.solve()["m/y"].full(), atol=1e-5)

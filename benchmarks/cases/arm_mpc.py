@@ -28,7 +28,7 @@ def figure_eight(t, c):
     return [c[0], c[1] + 0.15 * math.sin(2 * math.pi * t / 4), c[2] + 0.08 * math.sin(4 * math.pi * t / 4)]
 
 
-def build(optas):
+def build(optas) -> tuple:
     """``(robot, name, opt, build_s)``: the arm MPC problem, written with the published API only."""
     import numpy as np
 
@@ -61,7 +61,7 @@ class Controller:
     def __init__(self, robot, name: str, solver):
         import numpy as np
 
-        self.robot, self.name, self.solver = robot, name, solver
+        self.name, self.solver = name, solver
         self.fk = robot.get_global_link_position_function(C.KUKA_EE)
         self.q = np.deg2rad(C.KUKA_Q0_DEG)
         self.dq = np.zeros(robot.ndof)
