@@ -229,6 +229,29 @@ def test_real_time_iterations_on_a_trajectory_go_to_hpipm_in_step_order_and_reac
     np.testing.assert_allclose(seed, y_ref, atol=1e-5)
 
 
+@pytest.mark.parametrize("quartic,obstacle", [(True, True), (False, True)])
+def test_real_time_steps_over_hpipm_run_as_one_generated_loop_with_the_interpreted_steps(quartic, obstacle):
+    from optas.solvers.auto import SQP_RTI_STEPS
+
+    opt = point_mass_plan(20, quartic, obstacle)
+    loop = optas.CasADiSolver(opt).setup("auto", real_time_iterations=1)
+    # sqpmethod, HPIPM and the problem's functions as one C library (HPIPM's headers and library come
+    # in CasADi's wheel); the per-call data of its QP blocks moved onto the stack
+    assert loop._fast.compiled == "solver loop and problem functions" and loop._fast.loop.thread_safe
+    chain = optas.CasADiSolver(opt).setup("sqpmethod", SQP_RTI_STEPS, fast=True, real_time_iterations=1)
+    assert chain._fast.loop is None and "in step order" in chain.stage_structure
+    seed = np.zeros((2, 20))
+    for _ in range(15):  # the same steps, each from the last answer, to the compiler's rounding
+        answers = []
+        for solver in (loop, chain):
+            solver.reset_initial_seed({"pm/y/x": seed})
+            answers.append(solver.solve()["pm/y"].full())
+        assert loop.did_solve() == chain.did_solve(), (loop.status, chain.status)
+        assert "compiled solver loop" in loop.status.status
+        np.testing.assert_allclose(answers[0], answers[1], rtol=0, atol=1e-8)
+        seed = answers[1]
+
+
 def test_without_real_time_iterations_a_short_trajectory_keeps_its_sqp_rule():
     opt = point_mass_plan(20, True, True)
     assert choose(opt).options["qpsol"] == "qrqp"

@@ -42,6 +42,18 @@ SETUPS = {
 }
 
 
+def real_time(opt: optas.Optimization, how: str, steps: int = 1) -> optas.CasADiSolver:
+    """``opt`` under one-step SQP over qrqp: on the fast path (``"fast"``), or as one generated C loop
+    (``"loop"``: CasADi generates sqpmethod's whole loop over qrqp, optas.solvers.whole_loop)."""
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", {"qpsol": "qrqp"}, real_time_iterations=steps, fast=True,
+                                           compile=how == "loop")
+    assert (solver._fast.loop is not None) == (how == "loop")
+    return solver
+
+
+HOWS = ("fast", "loop")
+
+
 @pytest.mark.parametrize("how", sorted(SETUPS))
 def test_one_step_per_solve_converges_over_cycles_to_the_analytic_optimum(how):
     solver = optas.CasADiSolver(circle_problem()).setup("sqpmethod", real_time_iterations=1, **SETUPS[how])
@@ -55,8 +67,9 @@ def test_one_step_per_solve_converges_over_cycles_to_the_analytic_optimum(how):
     np.testing.assert_allclose(x, TARGET / np.linalg.norm(TARGET), atol=1e-8)
 
 
-def test_a_step_short_of_convergence_says_so_and_counts_one_iteration():
-    solver = optas.CasADiSolver(circle_problem()).setup("sqpmethod", real_time_iterations=1, fast=True)
+@pytest.mark.parametrize("how", HOWS)
+def test_a_step_short_of_convergence_says_so_and_counts_one_iteration(how):
+    solver = real_time(circle_problem(), how)
     solver.reset_initial_seed({"x": [1.0, 1.0]})  # outside the disc: the step is feasible, not optimal
     solver.reset_parameters({"t": TARGET})
     x = np.asarray(solver.solve()["x"]).ravel()
@@ -73,8 +86,9 @@ def test_a_step_short_of_convergence_says_so_and_counts_one_iteration():
     assert np.linalg.norm(x - x_ref) > 1e-3
 
 
-def test_a_step_that_leaves_a_nonlinear_constraint_broken_is_not_solved():
-    solver = optas.CasADiSolver(equality_problem()).setup("sqpmethod", real_time_iterations=1, fast=True)
+@pytest.mark.parametrize("how", HOWS)
+def test_a_step_that_leaves_a_nonlinear_constraint_broken_is_not_solved(how):
+    solver = real_time(equality_problem(), how)
     solver.reset_initial_seed({"x": [2.0, 0.5]})  # far from the circle: the linearised step misses it
     x = np.asarray(solver.solve()["x"]).ravel()
     assert abs(x @ x - 1.0) > 1e-3  # the step's own answer breaks the circle ...
@@ -83,8 +97,9 @@ def test_a_step_that_leaves_a_nonlinear_constraint_broken_is_not_solved():
     assert "circle" in solver.status.status
 
 
-def test_converging_within_the_steps_is_a_converged_solve():
-    solver = optas.CasADiSolver(circle_problem()).setup("sqpmethod", real_time_iterations=50, fast=True)
+@pytest.mark.parametrize("how", HOWS)
+def test_converging_within_the_steps_is_a_converged_solve(how):
+    solver = real_time(circle_problem(), how, steps=50)
     solver.reset_initial_seed({"x": [1.0, 1.0]})
     solver.reset_parameters({"t": TARGET})
     x = np.asarray(solver.solve()["x"]).ravel()
@@ -93,12 +108,13 @@ def test_converging_within_the_steps_is_a_converged_solve():
     np.testing.assert_allclose(x, TARGET / np.linalg.norm(TARGET), atol=1e-8)
 
 
-def test_a_step_that_cannot_be_evaluated_fails_in_the_plugins_words():
+@pytest.mark.parametrize("how", HOWS)
+def test_a_step_that_cannot_be_evaluated_fails_in_the_plugins_words(how):
     b = optas.OptimizationBuilder(T=1)
     x = b.add_decision_variables("x", 2)
     b.add_cost_term("c", optas.sqrt(x[0]) + optas.sumsqr(x))  # NaN for x₀ < 0
     b.add_leq_inequality_constraint("row", x[0] + x[1], 1.0)
-    solver = optas.CasADiSolver(b.build()).setup("sqpmethod", real_time_iterations=1, fast=True)
+    solver = real_time(b.build(), how)
     solver.reset_initial_seed({"x": [-1.0, 0.0]})
     solver.solve()
     assert not solver.did_solve()
@@ -106,16 +122,33 @@ def test_a_step_that_cannot_be_evaluated_fails_in_the_plugins_words():
     assert solver.status.failure != "constraints violated"
 
 
-def test_an_infeasible_linearisation_is_no_solution():
+@pytest.mark.parametrize("how", HOWS)
+def test_an_infeasible_linearisation_is_no_solution(how):
     b = optas.OptimizationBuilder(T=1)
     x = b.add_decision_variables("x", 2)
     b.add_cost_term("c", optas.sumsqr(x))
     b.add_leq_inequality_constraint("impossible", optas.sumsqr(x) + 1.0, 0.0)  # ‖x‖² ≤ −1: nothing holds it
-    solver = optas.CasADiSolver(b.build()).setup("sqpmethod", real_time_iterations=1, fast=True)
+    solver = real_time(b.build(), how)
     solver.reset_initial_seed({"x": [0.0, 0.0]})  # zero gradient: the linearised row 1 ≤ 0 is infeasible
     solver.solve()
     assert not solver.did_solve()
     assert "impossible" in solver.status.status
+
+
+def test_the_generated_loops_steps_are_the_interpreted_plugins():
+    # one SQP step per solve from the last answer: the same iterates, to the compiler's rounding
+    loop, chain = real_time(circle_problem(), "loop"), real_time(circle_problem(), "fast")
+    x = np.array([1.0, 1.0])
+    for _ in range(12):
+        answers = []
+        for solver in (loop, chain):
+            solver.reset_initial_seed({"x": x})
+            solver.reset_parameters({"t": TARGET})
+            answers.append(np.asarray(solver.solve()["x"]).ravel())
+            assert solver.did_solve(), solver.status
+        np.testing.assert_allclose(answers[0], answers[1], rtol=0, atol=1e-12)
+        x = answers[1]
+    assert "compiled solver loop" in loop.status.status
 
 
 @pytest.mark.parametrize("name", ["ipopt", "qrqp"])

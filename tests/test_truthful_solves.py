@@ -6,6 +6,7 @@ References are analytic optima and independent NumPy checks of the returned poin
 
 from __future__ import annotations
 
+import casadi as cs
 import numpy as np
 import pytest
 
@@ -437,6 +438,41 @@ def test_a_fast_loop_prints_nothing(plugin, options, capfd):
 
 
 # ----------------------------------------------------------------------------- NaN and infinity
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_the_violation_of_a_row_that_is_not_finite_is_infinite(bad):
+    # C's fmax drops a NaN operand; and CasADi simplifies s - s to 0, so a test built on it passed every NaN
+    from optas.optimization import violation_measure
+
+    r = cs.SX.sym("r", 3)
+    measure = cs.Function("m", [r], [violation_measure(r, cs.DM([-1, -1, -1]), cs.DM([1, 1, 1]))])
+    assert float(measure([0.5, bad, 0.0])) == np.inf
+    assert float(measure([0.5, 3.0, 0.0])) == pytest.approx(2.0 / 3.0)  # (3 - 1) / max(1, |3|)
+
+
+def nan_gradient_problem() -> optas.Optimization:
+    """min √x₀ + ‖x‖², x₀ + x₁ ≤ 1: NaN cost and gradient for x₀ < 0."""
+    b = optas.OptimizationBuilder(T=1)
+    x = b.add_decision_variables("x", 2)
+    b.add_cost_term("c", optas.sqrt(x[0]) + optas.sumsqr(x))
+    b.add_leq_inequality_constraint("row", x[0] + x[1], 1.0)
+    return b.build()
+
+
+@pytest.mark.parametrize("steps", [0, 1])  # to convergence; one real-time step
+def test_a_generated_loop_from_a_seed_where_the_gradient_is_nan_is_no_solution(steps):
+    # the loop returned the seed; its KKT measures read the NaN stationarity as 0 (fmax drops NaN)
+    words = []
+    for compile in (True, False):  # the generated loop; the interpreted plugin
+        solver = optas.CasADiSolver(nan_gradient_problem()).setup("sqpmethod", {"qpsol": "qrqp"}, fast=True,
+                                                                  compile=compile, real_time_iterations=steps)
+        assert (solver._fast.loop is not None) == compile
+        solver.reset_initial_seed({"x": [-1.0, 0.0]})
+        solver.solve()
+        assert not solver.did_solve(), solver.status
+        words.append(solver.status.status)
+    assert words[0] == words[1]  # in the plugin's words
 
 
 def test_a_non_finite_value_of_an_unused_parameter_warns_once_and_the_solve_goes_on():

@@ -177,6 +177,35 @@ def test_reentrant_moves_daqps_data_too_and_takes_no_memory_from_the_shared_pool
         whole_loop.reentrant(busy)
 
 
+def test_reentrant_gives_each_call_its_own_hpipm_blocks():
+    # CasADi's generated HPIPM call keeps its block tables in function statics, filled at every call:
+    # two threads would write them at once
+    source = ("static struct casadi_sqpmethod_data casadi_f0_mem[1];\n"
+              "  struct casadi_sqpmethod_data* d=&casadi_f0_mem[mem];\n"
+              "static int casadi_f4(const casadi_real** arg) {\n"
+              "  static const int ng[]={0, 0, 0};\n"
+              "  static struct casadi_hpipm_block block_A[2], block_B[2];\n"
+              "  p.A = block_A;\n  casadi_hpipm_unpack_blocks(2, p.A, casadi_s15);\n}\n")
+    patched = whole_loop.reentrant(source)
+    assert "  struct casadi_hpipm_block block_A[2], block_B[2];" in patched
+    assert "static struct casadi_hpipm" not in patched
+    assert "static const int ng[]" in patched  # constants stay
+    with pytest.raises(ValueError, match="other static data"):  # any other function-local static data
+        whole_loop.reentrant(source + "  static struct casadi_foo_data foo[1];\n")
+
+
+def test_hpipms_generated_options_start_from_hpipms_defaults_for_their_mode():
+    # CasADi's generated call leaves five fields of HPIPM's options as the stack held them
+    source = ("  struct casadi_hpipm_prob p;\n  p.N = 2;\n  p.hpipm_options.mu0 = 1.;\n"
+              "  p.hpipm_options.iter_max = 15;\n  p.hpipm_options.mode = 0;\n")
+    patched = whole_loop.complete_hpipm_options(source)
+    assert patched.index("d_ocp_qp_ipm_arg_set_default((enum hpipm_mode) 0, &p.hpipm_options);") \
+        < patched.index("p.hpipm_options.mu0 = 1.;") < patched.index("p.hpipm_options.mode = 0;")
+    assert whole_loop.complete_hpipm_options("int f(void) { return 0; }") == "int f(void) { return 0; }"
+    with pytest.raises(ValueError, match="HPIPM"):  # options set some other way: no loop from this source
+        whole_loop.complete_hpipm_options(source.replace("p.hpipm_options.mode = 0;", ""))
+
+
 @pytest.fixture(scope="module")
 def daqp_loop(pose_ik):
     """The pose IK under setup("auto"): SQP over DAQP, its whole loop generated."""

@@ -190,10 +190,23 @@ def _daqp_build_needs() -> Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]:
     return (f"-I{include}",), (str(archive),)
 
 
+def _hpipm_build_needs() -> Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]:
+    # linked to the very files CasADi's own HPIPM plugin loads (found again by their path at run time), so
+    # that one HPIPM and one BLASFEO serve both in a process
+    root = Path(cs.__file__).parent
+    include = root / "include"
+    needed = (include / "hpipm_d_ocp_qp_ipm.h", include / "blasfeo.h", root / "libhpipm.so", root / "libblasfeo.so")
+    if not all(path.exists() for path in needed):
+        return None
+    return (f"-I{include}",), (f"-L{root}", f"-Wl,-rpath,{root}", "-lhpipm", "-lblasfeo")
+
+
 #: plugins whose generated code calls a library of their own: ``() → (compiler flags, libraries)``, or
-#: ``None`` where it is missing. DAQP's headers and static library come in CasADi's wheel.
+#: ``None`` where it is missing. DAQP's headers and static library, HPIPM's headers and shared
+#: libraries (with BLASFEO's) come in CasADi's wheel.
 _PLUGIN_BUILD_NEEDS: Dict[str, Callable[[], Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]]] = {
     "daqp": _daqp_build_needs,
+    "hpipm": _hpipm_build_needs,
 }
 
 

@@ -516,14 +516,22 @@ def _unpickle_problem(cls: Type["Optimization"], data: bytes) -> "Optimization":
 def violation_measure(r: cs.SX, lo: cs.SX, up: cs.SX) -> cs.SX:
     """``max_i max(lo_i − r_i, r_i − up_i, 0) / max(1, |r_i|)``; ``inf`` when any ``r_i`` is NaN or inf.
 
-    C's ``fmax`` drops a NaN operand, so a NaN row would pass unnoticed; the sum
-    of the rows carries any NaN or inf, and ``s − s`` is 0 only when it is finite.
+    C's ``fmax`` drops a NaN operand, so a NaN row would pass unnoticed (and an
+    infinite one, whose scaled violation is inf/inf): :func:`finite_or_inf`.
     """
     if r.numel() == 0:
         return cs.SX(0)
     v = cs.mmax(cs.vertcat(cs.SX(0), cs.fmax(lo - r, r - up) / cs.fmax(1.0, cs.fabs(r))))
-    s = cs.sum1(r)
-    return cs.if_else(s - s == 0, v, np.inf)
+    return finite_or_inf(v, r)
+
+
+def finite_or_inf(value: cs.SX, of: cs.SX) -> cs.SX:
+    """``value`` where every entry of ``of`` is finite, else ``inf``.
+
+    The sum of the magnitudes carries any NaN or inf (a comparison with ``inf`` is false for
+    both). Not ``s − s == 0`` nor ``s == s``: CasADi simplifies those to constants.
+    """
+    return cs.if_else(cs.sum1(cs.fabs(cs.vec(of))) < np.inf, value, np.inf)
 
 
 class QuadraticCostUnconstrained(Optimization):

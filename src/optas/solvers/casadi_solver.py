@@ -212,11 +212,8 @@ class CasADiSolver(Solver):
 
             self._fast = FastCall(self.opt, self._kind, self._make_plugin, self._options, compile=bool(compile),
                                   plugin_name=solver_name, feasibility_tol=self.feasibility_tol,
-                                  step_order=self._step_order,
-                                  # a generated loop's answers are KKT-checked: real-time steps never pass
-                                  make_sx_plugin=(self._make_sx_plugin if self._kind == "nlp"
-                                                  and not self.real_time_iterations
-                                                  and self._step_order is None else None))
+                                  step_order=self._step_order, real_time_iterations=self.real_time_iterations,
+                                  make_sx_plugin=self._make_sx_plugin if self._kind == "nlp" else None)
             self._fast_lam_x = np.zeros(self.opt.nx)
             self._fast_lam_g = np.zeros(self._fast.n_lam_g)
         else:

@@ -62,14 +62,16 @@ class FastCall:
         options: plugin options (``error_on_fail`` is set here: a failure is an exception, the one
             signal that costs nothing on success).
         compile: generate and compile C code (cached on disk).
+        real_time_iterations: the plugin's SQP steps per solve when it takes real-time iterations (0: none).
     """
 
     def __init__(self, opt: Optimization, kind: str, make_plugin: Callable[[dict], cs.Function], options: dict,
                  compile: bool = False, plugin_name: str = "",
                  make_sx_plugin: Optional[Callable[[dict], cs.Function]] = None, feasibility_tol: float = 1e-6,
-                 step_order: Optional[StepOrder] = None):
+                 step_order: Optional[StepOrder] = None, real_time_iterations: int = 0):
         self.kind = kind
         self.order = step_order
+        self.real_time_iterations = int(real_time_iterations)
         options = dict(options)
         options["error_on_fail"] = True
         with native_stdout_silenced():
@@ -85,12 +87,13 @@ class FastCall:
         self._single: Optional[BufferedFunction] = None
         #: the generated whole solve of an NLP (see :mod:`optas.solvers.whole_loop`) and the test of its answers
         self.loop: Optional[GeneratedLoop] = None
-        self.kkt = KKTTest.of(kind, plugin_name, options, feasibility_tol)
+        self.kkt = KKTTest.of(kind, plugin_name, options, feasibility_tol, real_time=bool(real_time_iterations))
         self._loop_lock: ContextManager = contextlib.nullcontext()
         self._skip_loop = False
         if want and kind == "nlp" and make_sx_plugin is not None:
             with native_stdout_silenced():
-                self.loop = generated_nlp_loop(opt, plugin_name, make_sx_plugin, options)
+                self.loop = generated_nlp_loop(opt, plugin_name, make_sx_plugin, options, step_order,
+                                               real_time=bool(real_time_iterations))
             if self.loop is not None:
                 self._single = BufferedFunction(self.loop.function)
                 if not self.loop.thread_safe:
@@ -282,11 +285,17 @@ class FastCall:
             report = BackendReport(True, "solved (compiled solver loop)", {}, SOLUTION, max_violation=float(out[-1]))
             return x, lam_x, lam_g, report
         violation, stationarity, size, complementarity = out[-4:]
-        if not self.kkt.confirmed(violation, stationarity, size, complementarity):
-            # the generated loop returns 0 whatever happened: the plugin says what it was
+        if self.kkt.confirmed(violation, stationarity, size, complementarity):
+            report = BackendReport(True, "solved (compiled solver loop, KKT checked)", {}, SOLUTION,
+                                   max_violation=float(violation))
+        elif self.kkt.real_time_answer(x, violation, stationarity, size, complementarity):
+            # its steps ran, none of its QPs failed: a real-time answer, judged by its constraints
+            k = self.real_time_iterations
+            report = BackendReport(True, f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged "
+                                         "(compiled solver loop)", {"iter_count": 1} if k == 1 else {}, SOLUTION,
+                                   max_violation=float(violation), optimal=False)
+        else:  # the generated loop returns 0 whatever happened: the plugin says what it was
             return self._call_chain(x0, p, lam_x0, lam_g0)
-        report = BackendReport(True, "solved (compiled solver loop, KKT checked)", {}, SOLUTION,
-                               max_violation=float(violation))
         return x, lam_x, lam_g, report
 
 

@@ -14,12 +14,15 @@ failed cycle.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Mapping, Tuple, TypeVar
 
 import casadi as cs
 import numpy as np
 
 from ..stages import StageLayout
+
+#: a symbolic type: the moves work alike on SX and MX
+Sym = TypeVar("Sym", cs.SX, cs.MX)
 
 
 def reordered_nlp(nlp: dict, layout: StageLayout) -> dict:
@@ -68,12 +71,24 @@ class StepOrder:
         out: np.ndarray = (np.asarray(v, dtype=float).ravel() * self._scale)[self._g_back]
         return out
 
-    def sx_bounds(self, lbx: cs.SX, ubx: cs.SX, lbg: cs.SX, ubg: cs.SX) -> Tuple[cs.SX, cs.SX, cs.SX, cs.SX]:
-        """The same moves on symbolic bounds, for a function that computes them in step order."""
+    def sx_bounds(self, lbx: Sym, ubx: Sym, lbg: Sym, ubg: Sym) -> Tuple[Sym, Sym, Sym, Sym]:
+        """The same moves on symbolic bounds (SX or MX), for a function that computes them in step order."""
         scale = cs.DM(self._scale)
         lo, up = scale * lbg[self._g.tolist()], scale * ubg[self._g.tolist()]
         return lbx[self._x.tolist()], ubx[self._x.tolist()], cs.fmin(lo, up), cs.fmax(lo, up)
 
+
+    def symbolic_call(self, plugin: cs.Function, x0: cs.MX, p: cs.MX, lbx: cs.MX, ubx: cs.MX, lbg: cs.MX,
+                      ubg: cs.MX, lam_x0: cs.MX, lam_g0: cs.MX) -> Tuple[cs.MX, cs.MX, cs.MX]:
+        """``(x, λ_x, λ_g)`` of ``plugin`` (on :func:`reordered_nlp`) in the problem's order, its
+        arguments in the problem's order: the moves of :class:`StepOrderedCall` inside a graph, for
+        generated code (whose failures print nothing)."""
+        x_order, g_order, scale = self._x.tolist(), self._g.tolist(), cs.DM(self._scale)
+        lbx_s, ubx_s, lbg_s, ubg_s = self.sx_bounds(lbx, ubx, lbg, ubg)
+        r = plugin(x0=x0[x_order], p=p, lbx=lbx_s, ubx=ubx_s, lbg=lbg_s, ubg=ubg_s, lam_x0=lam_x0[x_order],
+                   lam_g0=lam_g0[g_order] / scale)
+        x_back, g_back = self._x_back.tolist(), self._g_back.tolist()
+        return r["x"][x_back], r["lam_x"][x_back], (r["lam_g"] * scale)[g_back]
 
     def sx_unscaled(self, rows: cs.SX, lbg: cs.SX, ubg: cs.SX) -> Tuple[cs.SX, cs.SX, cs.SX]:
         """Rows and their bounds in step order with the scale undone (for measuring violations)."""

@@ -21,9 +21,16 @@ rounding with it). Two things about that code decide how it is used:
   entries). DAQP's generated interface does the same with its own data.
   :func:`reentrant` moves those structs onto the stack, which makes the
   function reentrant: its thread map then gives answers bit-identical to its
-  serial map (60 of 60 runs). Where the generated source is not as expected,
-  the library is compiled unpatched, every call holds its lock
-  (:func:`lock_for`) and threads are refused.
+  serial map (60 of 60 runs). CasADi's generated HPIPM call keeps its block
+  tables in statics of the function, filled at every call: they move onto the
+  stack too. Where the generated source is not as expected, the library is
+  compiled unpatched, every call holds its lock (:func:`lock_for`) and threads
+  are refused.
+* Real-time iterations (``setup(..., real_time_iterations=k)``) end before
+  the KKT measures pass: a loop that returned 0 took its steps without a
+  failed QP (a QP that fails makes it return -1000), so its answer stands as a
+  real-time iteration, judged by the constraints like any other
+  (:attr:`KKTTest.real_time`).
 
 Only small problems get a generated loop: above :data:`MAX_INSTRUCTIONS`
 problem-function instructions, gcc's time grows while the loop's own overhead,
@@ -40,13 +47,16 @@ from __future__ import annotations
 import re
 import threading
 import warnings
-from typing import Any, Callable, Dict, NamedTuple, Optional, Union
+from typing import TYPE_CHECKING, Any, Callable, Dict, NamedTuple, Optional, Union
 
 import casadi as cs
 import numpy as np
 
 from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags, plugin_build_needs
-from ..optimization import Optimization, violation_measure
+from ..optimization import Optimization, finite_or_inf, violation_measure
+
+if TYPE_CHECKING:
+    from .staged import StepOrder
 
 #: problem-function instructions (the plugin's own f, g and derivative functions) up to which the whole
 #: loop is generated
@@ -62,9 +72,9 @@ MAX_INSTRUCTIONS_SMALL = 3 * LARGE_CODE
 GENERATED_LOOP_NLP = ("sqpmethod",)
 
 
-#: QP plugins of sqpmethod whose generated code compiles here (DAQP's with the headers and static library
-#: of CasADi's wheel: codegen.plugin_build_needs)
-GENERATED_QP = ("qrqp", "daqp")
+#: QP plugins of sqpmethod whose generated code compiles here (DAQP's and HPIPM's with the headers and
+#: libraries of CasADi's wheel: codegen.plugin_build_needs)
+GENERATED_QP = ("qrqp", "daqp", "hpipm")
 #: the plugin functions counted against the instruction budget
 _PLUGIN_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_jac_fg", "nlp_hess_l")
 #: the stationarity bound for plugins that do not test ‖∇L‖ themselves: scaled by max(1, ‖∇f‖∞)
@@ -75,8 +85,10 @@ _STATIC_DATA = re.compile(r"struct (casadi_\w+_data)\* d=&(\w+)_mem\[mem\];")
 #: data types that may move onto the stack: sqpmethod's, whose every field its call sets, and DAQP's,
 #: when its generated init and free do nothing (:func:`_stack_safe`)
 _STACK_DATA = ("casadi_sqpmethod_data", "casadi_daqp_data")
+#: a generated HPIPM call's block tables: function statics, every entry set at each call
+_HPIPM_BLOCKS = re.compile(r"^(\s+)static (struct casadi_hpipm_block )", re.M)
 #: names the patch in the cache key (a new patch must get a new name)
-PATCH_ID = "optas-reentrant-sqpmethod-2"
+PATCH_ID = "optas-sqpmethod-patches-3"
 #: memories the generated library may hand out (its default is one: a second solver of the same problem
 #: in one process would fail to get one)
 MAX_MEMORIES = 256
@@ -96,17 +108,18 @@ class GeneratedLoop(NamedTuple):
 
 
 def reentrant(source: str) -> str:
-    """``source`` with the per-call data of sqpmethod (and of DAQP) on the stack instead of their
-    static slots, and no memory taken from those slots' pools for them: a pool's counters are
-    shared by every thread, and its checkout is not atomic.
+    """``source`` with the per-call data of sqpmethod (and of DAQP, and HPIPM's block tables) on the
+    stack instead of their static slots, and no memory taken from those slots' pools for them: a
+    pool's counters are shared by every thread, and its checkout is not atomic.
 
     Raises:
         ValueError: the source does not have exactly one sqpmethod data line, it has other static
             data, or DAQP's data is not free to move (:func:`_stack_safe`).
     """
+    source = _HPIPM_BLOCKS.sub(r"\1\2", source)
     moved = [(kind, fn) for kind, fn in _STATIC_DATA.findall(source) if kind in _STACK_DATA]
     count = sum(kind == "casadi_sqpmethod_data" for kind, _ in moved)
-    others = [ln for ln in re.findall(r"^static struct [^;(]*;", source, re.M)
+    others = [ln.strip() for ln in re.findall(r"^\s*static struct [^;(]*;", source, re.M)
               if not any(kind in ln for kind, _ in moved)]
     if count != 1 or others:
         raise ValueError(f"unexpected generated sqpmethod: {count} sqpmethod data lines, other static data {others}")
@@ -122,6 +135,32 @@ def reentrant(source: str) -> str:
         if re.search(rf"\b{fn}_checkout\(\)|\b{fn}_release\(", source.replace(f"void {fn}_release(", "")):
             raise ValueError(f"unexpected generated {kind}: a call of {fn}'s pool this patch does not know")
     return source
+
+
+def complete_hpipm_options(source: str) -> str:
+    """``source`` with every generated HPIPM call's options first set to HPIPM's defaults for its mode.
+
+    CasADi's generated call sets the options its interface knows, one field at a time, in a struct
+    on the stack; the HPIPM of CasADi's wheel has five more (``dual_gap_max``, ``lam0_min``,
+    ``t0_min``, ``t0_init``, ``update_fact_exit``), left as whatever the stack held: the answers
+    changed from run to run (the first step of a point-mass plan ended 0.55 outside its initial
+    condition). The interpreted plugin starts from ``d_ocp_qp_ipm_arg_set_default(mode, ...)`` and
+    then sets the same fields, so after this patch both run HPIPM with the same options. A source
+    without HPIPM comes back as it is.
+
+    Raises:
+        ValueError: an HPIPM call whose options are not set as this patch expects.
+    """
+    calls = len(re.findall(r"^\s*struct casadi_hpipm_prob p;", source, re.M))
+    if not calls:
+        return source
+    first = re.compile(r"^(\s*)(p\.hpipm_options\.mu0 = [^;]*;)", re.M)
+    modes = re.findall(r"^\s*p\.hpipm_options\.mode = (\d+);", source, re.M)
+    if len(first.findall(source)) != calls or len(modes) != calls:
+        raise ValueError(f"unexpected generated HPIPM call: {calls} problems, {len(modes)} option modes")
+    it = iter(modes)
+    return first.sub(lambda m: f"{m.group(1)}d_ocp_qp_ipm_arg_set_default((enum hpipm_mode) {next(it)}, "
+                               f"&p.hpipm_options);\n{m.group(1)}{m.group(2)}", source)
 
 
 def _stack_safe(source: str, kind: str) -> bool:
@@ -159,12 +198,12 @@ def kkt_checks(opt: Optimization) -> cs.Function:
     violation = violation_measure(r, lo, up)
     grad_f = cs.gradient(opt.cost, x)
     grad_lag = grad_f + (cs.mtimes(cs.jacobian(opt.g, x).T, lam_g) if opt.ng else 0) + lam_x
-    stationarity = cs.mmax(cs.fabs(grad_lag))
+    stationarity = finite_or_inf(cs.mmax(cs.fabs(grad_lag)), grad_lag)  # mmax drops a NaN
     grad_f_size = cs.fmax(1.0, cs.mmax(cs.fabs(grad_f)))
     lam = cs.vertcat(lam_x, lam_g)
     # a positive multiplier pushes against the upper bound, a negative one against the lower
     distance = cs.if_else(lam > 0, up - r, r - lo) / cs.fmax(1.0, cs.fabs(r))
-    complementarity = cs.mmax(cs.vertcat(cs.SX(0), cs.fmin(cs.fabs(lam), distance)))
+    complementarity = finite_or_inf(cs.mmax(cs.vertcat(cs.SX(0), cs.fmin(cs.fabs(lam), distance))), lam)
     return cs.Function("optas_kkt_checks", [x, p, lam_g, lam_x],
                        [violation, stationarity, grad_f_size, complementarity])
 
@@ -177,18 +216,29 @@ class KKTTest(NamedTuple):
             ``max(1, ‖∇f‖∞)``.
         stationarity_tol: its bound (sqpmethod: its ``tol_du``).
         feasibility_tol: the bound of the violation and of the complementarity.
+        real_time: the plugin takes real-time iterations: an answer the measures do not confirm is
+            still the real-time answer when the loop ran (:meth:`real_time_answer`).
     """
 
     absolute: bool
     stationarity_tol: float
     feasibility_tol: float
+    real_time: bool = False
 
     @classmethod
-    def of(cls, kind: str, plugin: str, options: dict, feasibility_tol: float) -> "KKTTest":
-        """The test matching ``plugin``'s own convergence test, where known."""
+    def of(cls, kind: str, plugin: str, options: dict, feasibility_tol: float, real_time: bool = False) -> "KKTTest":
+        """The test matching ``plugin``'s own convergence test, where known (``real_time``: the plugin
+        takes real-time iterations)."""
         if kind == "nlp" and plugin == "sqpmethod":
-            return cls(True, float(options.get("tol_du", 1e-6)), float(feasibility_tol))
-        return cls(False, STATIONARITY_TOL, float(feasibility_tol))
+            return cls(True, float(options.get("tol_du", 1e-6)), float(feasibility_tol), bool(real_time))
+        return cls(False, STATIONARITY_TOL, float(feasibility_tol), bool(real_time))
+
+    def real_time_answer(self, x: np.ndarray, *measures: float) -> bool:
+        """True when an unconfirmed answer of a loop that returned 0 stands as a real-time iteration:
+        real-time steps, and the answer and its KKT ``measures`` (:func:`kkt_checks`) all finite, so that
+        the problem's functions and derivatives are defined there (its constraints are judged afterwards,
+        by the violation, like any other answer's)."""
+        return self.real_time and bool(np.all(np.isfinite(measures))) and bool(np.all(np.isfinite(x)))
 
     def confirmed(self, violation: Union[float, np.ndarray], stationarity: Union[float, np.ndarray],
                   size: Union[float, np.ndarray], complementarity: Union[float, np.ndarray]) -> Any:
@@ -199,13 +249,15 @@ class KKTTest(NamedTuple):
                 & (complementarity <= self.feasibility_tol))
 
 
-def instruction_budget(nx: int) -> int:
-    """Problem-function instructions up to which a problem of ``nx`` variables gets a generated loop."""
-    return MAX_INSTRUCTIONS_SMALL if nx <= SMALL_NX else MAX_INSTRUCTIONS
+def instruction_budget(nx: int, real_time: bool = False) -> int:
+    """Problem-function instructions up to which a problem of ``nx`` variables gets a generated loop
+    (``real_time``: solved by real-time iterations, a step or two per call, like a small problem)."""
+    return MAX_INSTRUCTIONS_SMALL if nx <= SMALL_NX or real_time else MAX_INSTRUCTIONS
 
 
 def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callable[[dict], cs.Function],
-                       options: dict) -> Optional[GeneratedLoop]:
+                       options: dict, order: Optional[StepOrder] = None,
+                       real_time: bool = False) -> Optional[GeneratedLoop]:
     """The whole solve as a compiled library (:class:`GeneratedLoop`), or ``None`` where it is not
     generated (see the module docstring).
 
@@ -215,6 +267,9 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
         make_plugin: the plugin from the problem's SX functions (generated code cannot call a compiled
             library's functions).
         options: its options.
+        order: the plugin sees the problem in this step order (HPIPM); the loop's input and output
+            stay in the problem's order.
+        real_time: the plugin takes real-time iterations (its budget: :func:`instruction_budget`).
     """
     if plugin_name not in GENERATED_LOOP_NLP:
         return None
@@ -232,28 +287,34 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
             instructions += plugin.get_function(name).n_instructions()
         except RuntimeError:
             continue  # not used with these options
-    if instructions > instruction_budget(opt.nx):
+    if instructions > instruction_budget(opt.nx, real_time):
         return None
     sizes = [opt.nx, opt.np, opt.nx, opt.ng]
     z = cs.MX.sym("z", sum(sizes))
     x0, p, lam_x0, lam_g0 = cs.vertsplit(z, np.cumsum([0] + sizes).tolist())
     lbx, ubx, lbg, ubg = opt.bounds_function()(p)
-    r = plugin(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0, lam_g0=lam_g0)
-    checks = kkt_checks(opt)(r["x"], p, r["lam_g"], r["lam_x"])
-    out = [cs.vertcat(r["x"], r["lam_x"], r["lam_g"], *checks)]
+    if order is None:
+        r = plugin(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0, lam_g0=lam_g0)
+        x, lam_x, lam_g = r["x"], r["lam_x"], r["lam_g"]
+    else:
+        x, lam_x, lam_g = order.symbolic_call(plugin, x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0)
+    checks = kkt_checks(opt)(x, p, lam_g, lam_x)
+    out = [cs.vertcat(x, lam_x, lam_g, *checks)]
     flags = nlp_flags(instructions)
     # named by its hash: the lock of a library is found by the function's name
     name = f"optas_nlp_loop_{function_hash(cs.Function('optas_nlp_loop', [z], out), flags)[:12]}"
     f = cs.Function(name, [z], out)
     flags = (*flags, *extra_flags, f"-DCASADI_MAX_NUM_THREADS={MAX_MEMORIES}")
-    for patch in (reentrant, None):
+    patches = ((lambda source: reentrant(complete_hpipm_options(source)), f"{PATCH_ID}, reentrant"),
+               (complete_hpipm_options, f"{PATCH_ID}, locked"))
+    for patch, patch_id in patches:
         with warnings.catch_warnings():
             warnings.simplefilter("error", RuntimeWarning)  # a failed compile falls back, it does not half-work
             try:
-                compiled = compile_function(f, flags, patch=patch, patch_id=PATCH_ID, libraries=libraries)
+                compiled = compile_function(f, flags, patch=patch, patch_id=patch_id, libraries=libraries)
             except ValueError:
-                continue  # not the source the patch expects: compile it as it is, used under a lock
+                continue  # not the source the patch expects: reentrant, next without it, used under a lock
             except (RuntimeError, RuntimeWarning):
                 return None
-        return GeneratedLoop(compiled, patch is not None) if compiled is not f else None
-    return None
+        return GeneratedLoop(compiled, patch_id.endswith("reentrant")) if compiled is not f else None
+    return None  # not even HPIPM's options could be completed: the interpreted plugin solves
