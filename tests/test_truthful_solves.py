@@ -519,6 +519,10 @@ def test_a_backend_written_for_the_published_package_is_judged_like_the_others()
     assert not bad.did_solve()
     assert bad.status.status.startswith("constraints violated at the returned point: constraint upper[0] = 4 "
                                         "outside [-inf, 3]")
+    nan = Claims(opt).setup([np.nan, 0.5])  # a NaN answer measured a violation of 0 before 749e557
+    nan.reset_parameters({"lim": 3.0})
+    nan.solve()
+    assert not nan.did_solve() and nan.status.max_violation == np.inf, nan.status
 
 
 def saddle_cubic() -> optas.Optimization:

@@ -288,7 +288,7 @@ class FastCall:
         if self.kkt.confirmed(violation, stationarity, size, complementarity):
             report = BackendReport(True, "solved (compiled solver loop, KKT checked)", {}, SOLUTION,
                                    max_violation=float(violation))
-        elif self.kkt.real_time_answer(x, violation, stationarity, size, complementarity):
+        elif self.kkt.real_time_answer(violation, stationarity, size, complementarity):
             # its steps ran, none of its QPs failed: a real-time answer, judged by its constraints
             k = self.real_time_iterations
             report = BackendReport(True, f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged "

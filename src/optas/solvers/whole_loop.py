@@ -44,6 +44,7 @@ budget (:func:`instruction_budget`).
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import warnings
@@ -233,12 +234,13 @@ class KKTTest(NamedTuple):
             return cls(True, float(options.get("tol_du", 1e-6)), float(feasibility_tol), bool(real_time))
         return cls(False, STATIONARITY_TOL, float(feasibility_tol), bool(real_time))
 
-    def real_time_answer(self, x: np.ndarray, *measures: float) -> bool:
+    def real_time_answer(self, *measures: float) -> bool:
         """True when an unconfirmed answer of a loop that returned 0 stands as a real-time iteration:
-        real-time steps, and the answer and its KKT ``measures`` (:func:`kkt_checks`) all finite, so that
-        the problem's functions and derivatives are defined there (its constraints are judged afterwards,
-        by the violation, like any other answer's)."""
-        return self.real_time and bool(np.all(np.isfinite(measures))) and bool(np.all(np.isfinite(x)))
+        real-time steps, and its KKT ``measures`` (:func:`kkt_checks`) all finite, so that the answer,
+        the constraints and the derivatives are defined there (the violation is infinite when a
+        variable or row is not finite); its constraints are judged afterwards, by the violation, like
+        any other answer's."""
+        return self.real_time and all(math.isfinite(m) for m in measures)
 
     def confirmed(self, violation: Union[float, np.ndarray], stationarity: Union[float, np.ndarray],
                   size: Union[float, np.ndarray], complementarity: Union[float, np.ndarray]) -> Any:
