@@ -128,8 +128,12 @@ SQP_RTI_STEPS = {"qpsol": "hpipm", "convexify_strategy": "eigen-reflect",
 #: (dual infeasibility 1e-7 by then); at 1e-7 it failed 7 of 30 random variants at T = 200. At 1e-6 it
 #: solved all 18 and 29 of the 30 (IPOPT failed the 30th too), its cost within 0.1 % of IPOPT's (3.8 %
 #: on one plan whose cost is near zero, 3e-4), in 0.75–0.8× IPOPT's time interpreted and about a quarter
-#: of it compiled.
-FATROP_LONG = {"fatrop": {"tolerance": 1e-6}}
+#: of it compiled. The barrier parameter falls as μ^1.8 once a barrier problem is solved (fatrop's and
+#: IPOPT's default μ^1.5): on 49 variants of that plan (T = 50 to 800, obstacle, radius and lap size
+#: drawn at random) fatrop solved all 49 either way, in 1066 iterations instead of 1166 and 6.2 s instead
+#: of 8.0 s, its cost within 0.45 % of IPOPT's on every plan (at μ^1.5: 18 % on one, 1.4 % on another);
+#: μ^2 failed one of them.
+FATROP_LONG = {"fatrop": {"tolerance": 1e-6, "mu_superlinear_decrease_power": 1.8}}
 #: steps up to which a plan goes to fatrop: CasADi's fatrop interface takes time quadratic in the
 #: steps to set up from a compiled library (0.17, 0.80 and 2.4 s at T = 200, 400 and 800). Setup and
 #: solve together, at T = 800 fatrop was the faster (4.8 s against IPOPT's 6.7 s), at T = 1600 IPOPT
