@@ -399,3 +399,56 @@ def test_silencing_a_plugin_banner_in_two_threads_at_once_leaves_stdout_working(
     print("shown")
     out = capfd.readouterr().out
     assert "shown" in out and "hidden" not in out
+
+
+# ----------------------------------------------------------------------------- fatrop's own options
+
+
+def _plan(T: int = 60) -> optas.Optimization:
+    """A point-mass plan of ``T`` steps in step order with a quartic cost (an NLP: fatrop's kind of problem)."""
+    b = optas.OptimizationBuilder(T=T, tasks=optas.TaskModel("pm", 2, time_derivs=[0, 1]))
+    b.integrate_model_states("pm", 1, dt=0.1)
+    b.initial_configuration("pm", [0.0, 0.0])
+    b.add_cost_term("goal", optas.sumsqr(b.get_model_states("pm")[:, -1] - np.array([1.0, 0.5])))
+    b.add_cost_term("quartic", 1e-2 * optas.sum1(optas.sum2(b.get_model_states("pm") ** 4)))
+    b.add_cost_term("effort", 1e-2 * optas.sumsqr(b.get_model_states("pm", 1)))
+    return b.build()
+
+
+@pytest.mark.parametrize("given", [{"fatrop": {"mu_linear_decrease_factr": 0.1}},
+                                   {"fatrop.mu_linear_decrease_factr": 0.1}])
+def test_an_option_fatrop_does_not_have_is_refused_at_setup_with_the_nearest_names(given):
+    # CasADi hands fatrop its options at the first solve, which then fails; under "auto" IPOPT then
+    # solved every cycle instead, the option never applied and the words lost ("unknown status")
+    from optas.exceptions import UnknownOptionError
+
+    for plugin in ("fatrop", "auto"):
+        with pytest.raises(UnknownOptionError, match="fatrop has no option 'mu_linear_decrease_factr'.*"
+                                                     "'mu_linear_decrease_factor'"):
+            optas.CasADiSolver(_plan(200)).setup(plugin, given)  # auto: fatrop above 600 variables
+    solver = optas.CasADiSolver(_plan()).setup("fatrop", {"fatrop": {"mu_linear_decrease_factor": 0.1}})
+    solver.solve()
+    assert solver.did_solve(), solver.status
+
+
+def test_every_fatrop_option_optas_suggests_is_one_fatrop_has():
+    import ctypes
+    from pathlib import Path
+
+    import casadi
+
+    from optas.solvers.casadi_options import FATROP_OPTIONS
+
+    lib = ctypes.CDLL(str(Path(casadi.__file__).parent / "libfatrop.so"))
+    kind = lib.fatrop_ocp_c_option_type
+    kind.argtypes, kind.restype = [ctypes.c_char_p], ctypes.c_int
+    assert all(kind(name.encode()) >= 0 for name in FATROP_OPTIONS)
+    assert kind(b"no_such_option") == -1
+
+
+def test_a_rescue_after_a_backend_error_keeps_the_first_plugins_words():
+    from optas.solvers.casadi_solver import _words
+    from optas.solvers.status import SEED, BackendReport
+
+    report = BackendReport(False, None, {}, SEED, failure="backend error: fatrop could not start")
+    assert _words(report) == "backend error: fatrop could not start"

@@ -64,6 +64,10 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
     )
 
 
+class UnknownOptionError(UnknownNameError, ValueError):
+    """A solver option the solver does not have (also a ``ValueError``: a bad argument of ``setup``)."""
+
+
 class SolveError(OptasError, RuntimeError):
     """A solve that failed, raised by ``solve()`` when the solver was made with ``error_on_fail=True``.
 

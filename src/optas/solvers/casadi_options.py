@@ -13,10 +13,16 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 import threading
-from typing import Callable, Dict, Iterator, Mapping
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterator, Mapping, Optional, cast
+
+import casadi as cs
+
+from ..exceptions import UnknownOptionError, closest_names
 
 #: options that silence a plugin's per-solve output
 QUIET: Dict[str, dict] = {
@@ -162,6 +168,58 @@ def plugin_options(name: str, user: dict) -> dict:
         inner_defaults = merge_under(merge_under(QUIET.get(inner, {}), TIGHT.get(inner, {})), {"error_on_fail": False})
         options["qpsol_options"] = merge_under(inner_defaults, dict(options.get("qpsol_options", {})))
     return options
+
+
+#: fatrop's options (its C API's ``fatrop_ocp_c_option_type`` knows each: tests/test_solvers.py), the
+#: names a mistyped one is compared with
+FATROP_OPTIONS = (
+    "acceptable_iter", "alpha_min_frac", "alpha_red_factor", "barrier_tol_factor", "bound_frac",
+    "bound_mult_reset_treshold", "bound_push", "compl_inf_tol", "constr_mult_reset_treshold", "constr_viol_tol",
+    "delta", "delta_c_stripe", "delta_w0", "delta_wmin", "eta_phi", "filter_reset_trigger", "gamma_phi",
+    "gamma_theta", "kappa_c", "kappa_soc", "kappa_wmin", "kappa_wplus", "kappa_wplusem", "lam_max",
+    "linsol_diagnostic", "linsol_increased_accuracy", "linsol_it_ref", "linsol_lu_fact_tol",
+    "linsol_perturbed_mode", "linsol_perturbed_mode_param", "max_filter_resets", "max_iter", "max_soc",
+    "max_soft_resto_iters", "mu_allow_fast_monotone_decrease", "mu_init", "mu_linear_decrease_factor",
+    "mu_superlinear_decrease_power", "obj_max_incr", "print_level", "resto_failure_feasibility_treshold",
+    "s_phi", "s_theta", "soft_rest_pd_error_reduction_factor", "tau_min", "theta_max", "theta_max_fact",
+    "theta_min", "theta_min_fact", "tiny_step_tol", "tiny_step_y_tol", "tol", "tol_acceptable", "tolerance",
+    "watchdog_shortened_iter_trigger", "watchdog_trial_iter_max",
+)
+
+
+@functools.cache
+def _fatrop_option_type() -> Optional[Callable[[bytes], int]]:
+    """fatrop's ``fatrop_ocp_c_option_type`` (name → its type, -1 when fatrop has no such option), from
+    the library CasADi's fatrop plugin loads; ``None`` where it is not there."""
+    path = Path(cs.__file__).parent / "libfatrop.so"
+    if not path.exists():
+        return None
+    try:
+        kind = ctypes.CDLL(str(path)).fatrop_ocp_c_option_type
+    except (OSError, AttributeError):
+        return None
+    kind.argtypes, kind.restype = [ctypes.c_char_p], ctypes.c_int
+    return cast(Callable[[bytes], int], kind)
+
+
+def check_fatrop_options(options: Mapping[str, Any]) -> None:
+    """Refuse, at setup, an option fatrop does not have (in ``options["fatrop"]`` or as ``"fatrop.<name>"``).
+
+    CasADi hands fatrop its options at every solve, and an unknown one fails that solve: under
+    ``"auto"`` the rescue (IPOPT) then solved every cycle, the option never applied.
+
+    Raises:
+        UnknownOptionError: naming the option and fatrop's nearest ones.
+    """
+    kind = _fatrop_option_type()
+    if kind is None:
+        return
+    names = list(dict(options.get("fatrop") or {}))
+    names += [key.split(".", 1)[1] for key in options if key.startswith("fatrop.")]
+    for name in names:
+        if kind(str(name).encode()) < 0:
+            raise UnknownOptionError(f"fatrop has no option {name!r}; nearest: "
+                                     f"{closest_names(name, FATROP_OPTIONS)} ({len(FATROP_OPTIONS)} options in all)")
 
 
 #: held by the thread inside native_stdout_silenced

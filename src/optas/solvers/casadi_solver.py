@@ -16,6 +16,7 @@ from ..stages import NotStaged, StageLayout
 from .base import Solver
 from .casadi_options import (
     NO_ITERATE_WHEN_INFEASIBLE,
+    check_fatrop_options,
     native_stdout_silenced,
     plugin_options,
     plugin_stats,
@@ -255,6 +256,8 @@ class CasADiSolver(Solver):
                     f"{type(self.opt).__name__} problem; use one of {', '.join(MIXED_INTEGER_NLP)}"
                 )
             options.setdefault("discrete", self.opt.discrete())
+        if name == "fatrop":
+            check_fatrop_options(options)
         # optas never reads the parameters' multipliers; computing them costs a gradient in p per solve.
         options.setdefault("calc_lam_p", False)
         options.setdefault("print_time", False)  # every nlpsol prints a timing table per solve by default
@@ -500,5 +503,7 @@ def _words(report: BackendReport) -> str:
     """A report's status in the backend's words (read from its statistics when not given)."""
     if report.status is not None:
         return report.status
+    if report.failure is not None:  # a backend error: its words, not the statistics of no solve
+        return report.failure
     stats = report.stats() if callable(report.stats) else report.stats
     return str(stats.get("return_status", "unknown status"))
