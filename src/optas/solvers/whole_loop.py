@@ -24,8 +24,10 @@ rounding with it). Two things about that code decide how it is used:
   serial map (60 of 60 runs). CasADi's generated HPIPM call keeps its block
   tables in statics of the function, filled at every call: they move onto the
   stack too. Where the generated source is not as expected, the library is
-  compiled unpatched, every call holds its lock (:func:`lock_for`) and threads
-  are refused.
+  compiled without that patch, every call holds its lock (:func:`lock_for`)
+  and threads are refused. HPIPM's options are completed in either case
+  (:func:`complete_hpipm_options`); where they cannot be, no loop is
+  generated.
 * Real-time iterations (``setup(..., real_time_iterations=k)``) end before
   the KKT measures pass: a loop that returned 0 took its steps without a
   failed QP (a QP that fails makes it return -1000), so its answer stands as a
