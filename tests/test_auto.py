@@ -155,6 +155,16 @@ def test_when_the_rescue_fails_too_the_status_gives_both_reasons(long_plan_cache
                             "ipopt from the same seed: Maximum_Iterations_Exceeded"), words
 
 
+def test_auto_without_its_rescue_reports_its_plugins_own_failure():
+    # rescue=False: no second plugin, so a failure costs no second solve (a controller's deadline)
+    opt = point_mass_plan(200, True, True)  # fatrop, with IPOPT as the rule's rescue
+    solver = optas.CasADiSolver(opt).setup("auto", {"fatrop": {"max_iter": 2}}, rescue=False)
+    assert solver.picked.rescue == "ipopt" and solver.rescue == "" and "then ipopt" not in repr(solver)
+    solver.solve()
+    assert not solver.did_solve() and "ipopt" not in solver.status.status, solver.status
+    assert solver._rescue is None
+
+
 def test_a_rescue_that_is_no_nlp_plugin_is_refused_at_setup():
     words = "rescue='osqp' is not an NLP plugin; installed: ipopt"
     with pytest.raises(optas.exceptions.UnknownSolverError, match=words):

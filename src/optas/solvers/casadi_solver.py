@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Mapping, Optional, cast
+from typing import Any, Mapping, Optional, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -107,7 +107,7 @@ class CasADiSolver(Solver):
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
               feasibility_tol: Optional[float] = None, real_time_iterations: int = 0,
-              rescue: Optional[str] = None) -> "CasADiSolver":
+              rescue: Union[str, bool, None] = None) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -152,7 +152,7 @@ class CasADiSolver(Solver):
                 what this one fails (not converged, or its point outside the constraints); it is set
                 up on the first failure, with the fast path where this solver has it. The status then
                 names both (``"Solve_Succeeded (ipopt, after fatrop: ...)"``). ``"auto"`` sets it
-                where its choice says so (:attr:`picked`).
+                where its choice says so (:attr:`picked`); ``False``: none, not even auto's.
         """
         self.picked = None
         self._step_order: Optional[StepOrder] = None
@@ -169,6 +169,10 @@ class CasADiSolver(Solver):
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
             rescue = rescue if rescue is not None else (self.picked.rescue or None)
             solver_options = options_under(self.picked, dict(solver_options or {}))
+        if rescue is False or rescue is True:  # False: none, not even auto's
+            if rescue:
+                raise ValueError("rescue=True names no plugin: give one (rescue='ipopt'), or False for none")
+            rescue = None
         if compile and not fast:
             raise ValueError("compile=True applies to the fast path: use setup(..., fast=True)")
         if feasibility_tol is not None:
