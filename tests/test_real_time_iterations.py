@@ -200,3 +200,20 @@ def test_a_batch_of_real_time_iterations_gives_each_entrys_solve():
         # not bitwise: qpOASES (sqpmethod's default QP) warm-starts from its previous solve, solve() alike
         np.testing.assert_allclose(np.asarray(batch[i]["x"]).ravel(), x, rtol=0, atol=1e-12)
     assert batch.success.all()
+
+
+def test_a_batch_of_generated_real_time_steps_is_answered_by_the_map_as_each_entrys_solve():
+    # the map's answers need no second solve alone: a step that ran is a real-time answer there too
+    solver = real_time(circle_problem(), "loop")
+    targets = [np.array([0.6, 0.3]), np.array([-0.2, 0.5]), np.array([2.0, 0.0]), np.array([0.1, -0.9])]
+    batch = solver.solve_batch([{"t": t} for t in targets], [{"x": [1.0, 1.0]}] * len(targets), engine="serial")
+    for i, t in enumerate(targets):
+        solver.reset_initial_seed({"x": [1.0, 1.0]})
+        solver.reset_parameters({"t": t})
+        x = np.asarray(solver.solve()["x"]).ravel()
+        assert batch.success[i] == solver.did_solve()
+        np.testing.assert_allclose(np.asarray(batch[i]["x"]).ravel(), x, rtol=0, atol=1e-12)
+        words = "real-time iteration" if "real-time" in solver.status.status else "KKT and bounds checked"
+        assert words in batch.status[i] and "serial map" in batch.status[i], batch.status[i]
+    assert "KKT and bounds checked" in batch.status[2]  # (2, 0) is outside the disc: one step reaches it
+    assert sum("real-time iteration" in s for s in batch.status) >= 2

@@ -136,7 +136,7 @@ def main(argv=None) -> int:
                 solver._solve_once()
 
     for _ in range(3):
-        (confirmed, _, _), t = timed(lambda: raw.solve(X0, P))
+        (confirmed, _, _, _), t = timed(lambda: raw.solve(X0, P))
         t_raws.append(t)
         rejected = np.flatnonzero(~confirmed)
         _, t = timed(functools.partial(solve_rejected_alone, rejected))

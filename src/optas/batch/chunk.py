@@ -68,12 +68,17 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
     status = [""] * n
     todo = np.arange(n)
     if native is not None and mapped:
-        confirmed, xs, viol = native.solve(X0, P)
+        confirmed, xs, viol, real_time = native.solve(X0, P)
         x[:] = xs
         violation[:] = viol
         words = f"solved (KKT and bounds checked, {native.parallelization} map)"
+        k = native.real_time_iterations
+        steps = (f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged "
+                 f"({native.parallelization} map)")
         for i in np.flatnonzero(confirmed):
-            success[i], status[i] = True, words
+            success[i], status[i] = True, steps if real_time[i] else words
+            if real_time[i] and k == 1:  # one step exactly: it did not converge at the seed
+                iterations[i] = 1
         todo = np.flatnonzero(~confirmed)  # the plugin's own words for the rest
         if not alone:
             for i in todo:

@@ -27,7 +27,7 @@ are run that way (:func:`thread_safety`).
 from __future__ import annotations
 
 import contextlib
-from typing import TYPE_CHECKING, Any, ContextManager, Dict, Optional, Tuple
+from typing import TYPE_CHECKING, Any, ContextManager, Dict, NamedTuple, Optional
 
 import casadi as cs
 import numpy as np
@@ -73,6 +73,23 @@ def thread_safety(solver: Any) -> Optional[str]:
     return None
 
 
+class MapAnswer(NamedTuple):
+    """What :meth:`NativeBatch.solve` gives for a chunk of ``n`` entries.
+
+    Attributes:
+        confirmed: ``(n,)`` bools: the entry is solved (its KKT measures pass, or it is a real-time
+            answer); the others must be solved again alone.
+        x: ``(n, nx)`` answers.
+        violation: ``(n,)`` scaled violations (``inf`` where the map did not run).
+        real_time: ``(n,)`` bools: confirmed as a real-time iteration that took its steps (not converged).
+    """
+
+    confirmed: np.ndarray
+    x: np.ndarray
+    violation: np.ndarray
+    real_time: np.ndarray
+
+
 def serial_native(solver: Any) -> Optional["NativeBatch"]:
     """The serial-map batch function of ``solver``, built once per solver (``None`` where the plugin's
     answers in a map are not known to equal its own: :func:`thread_safety`)."""
@@ -106,7 +123,10 @@ class NativeBatch:
         self.tol = solver.feasibility_tol
         # sqpmethod's own test (‖∇L‖∞ < tol_du, unscaled), so that the map confirms exactly the entries
         # sqpmethod calls converged; for other plugins the scaled STATIONARITY_TOL
-        self._kkt = KKTTest.of(solver._kind, solver.solver_name, solver._options, self.tol)
+        #: SQP steps per solve of a solver of real-time iterations (0: none)
+        self.real_time_iterations = int(getattr(solver, "real_time_iterations", 0) or 0)
+        self._kkt = KKTTest.of(solver._kind, solver.solver_name, solver._options, self.tol,
+                               real_time=bool(self.real_time_iterations))
         opt = solver.opt
         self._sizes = (opt.nx, opt.ng)
         # a generated whole loop (optas.solvers.whole_loop) is mapped itself: one C call per chunk
@@ -142,9 +162,10 @@ class NativeBatch:
         """True while ``solver`` is set up as when this was built (same plugin factory and tolerance)."""
         return self.solver is solver and self._made_by is solver._make_plugin and self.tol == solver.feasibility_tol
 
-    def solve(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(confirmed, x, violation)`` for rows of ``X0`` and ``P``; ``confirmed`` False where the
-        entry must be solved again alone (all of them when the map call raised)."""
+    def solve(self, X0: np.ndarray, P: np.ndarray) -> MapAnswer:
+        """The :class:`MapAnswer` for rows of ``X0`` and ``P`` (every entry unconfirmed when the map call
+        raised). A mapped plugin's real-time steps are never confirmed as such: in a map it cannot say
+        whether a step's QP failed; a generated loop's can (:meth:`_solve_loop`)."""
         n = P.shape[0]
         if self._loop is not None:
             return self._solve_loop(X0, P)
@@ -153,10 +174,15 @@ class NativeBatch:
         mapped.inputs[0][:] = X0.ravel()
         mapped.inputs[1][:] = P.ravel()
         if not self._ran(mapped):
-            return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
+            return self._not_run(X0)
         x, violation, stationarity, size, complementarity = (v.copy() for v in mapped.outputs)
-        return (self._kkt.confirmed(violation, stationarity, size, complementarity), x.reshape(n, X0.shape[1]),
-                violation)
+        return MapAnswer(self._kkt.confirmed(violation, stationarity, size, complementarity),
+                         x.reshape(n, X0.shape[1]), violation, np.zeros(n, dtype=bool))
+
+    @staticmethod
+    def _not_run(X0: np.ndarray) -> MapAnswer:
+        n = X0.shape[0]
+        return MapAnswer(np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf), np.zeros(n, dtype=bool))
 
     def _mapped(self, f: cs.Function, n: int) -> BufferedFunction:
         """``f`` mapped over ``n`` entries, on buffers of its own (built once per ``n``: a call then costs
@@ -179,8 +205,10 @@ class NativeBatch:
         except RuntimeError:
             return False
 
-    def _solve_loop(self, X0: np.ndarray, P: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`solve` through the map of the generated loop, from zero multipliers."""
+    def _solve_loop(self, X0: np.ndarray, P: np.ndarray) -> MapAnswer:
+        """:meth:`solve` through the map of the generated loop, from zero multipliers: the map ran only
+        when every entry's loop returned 0 (no QP failed), so an entry that took its real-time steps and
+        holds its constraints is answered here."""
         assert self._loop is not None
         n = P.shape[0]
         nx, ng = self._sizes
@@ -191,7 +219,9 @@ class NativeBatch:
         with self._loop_lock:
             ran = self._ran(mapped)
         if not ran:
-            return np.zeros(n, dtype=bool), X0.copy(), np.full(n, np.inf)
+            return self._not_run(X0)
         out = mapped.outputs[0].reshape(n, -1)  # entry j's output column, as a row
         violation, stationarity, size, complementarity = (out[:, -k].copy() for k in (4, 3, 2, 1))
-        return self._kkt.confirmed(violation, stationarity, size, complementarity), out[:, :nx].copy(), violation
+        kkt = self._kkt.confirmed(violation, stationarity, size, complementarity)
+        real_time = ~kkt & self._kkt.real_time_answers(violation, stationarity, size, complementarity)
+        return MapAnswer(kkt | real_time, out[:, :nx].copy(), violation, real_time)

@@ -244,6 +244,13 @@ class KKTTest(NamedTuple):
         any other answer's."""
         return self.real_time and all(math.isfinite(m) for m in measures)
 
+    def real_time_answers(self, violation: np.ndarray, *measures: np.ndarray) -> np.ndarray:
+        """Per entry of a batch: :meth:`real_time_answer`, and the answer within ``feasibility_tol`` (an
+        entry that breaks a constraint is solved again alone, for the words of its failure)."""
+        finite = np.isfinite(np.vstack([violation, *measures])).all(axis=0)
+        answers: np.ndarray = self.real_time & finite & (violation <= self.feasibility_tol)
+        return answers
+
     def confirmed(self, violation: Union[float, np.ndarray], stationarity: Union[float, np.ndarray],
                   size: Union[float, np.ndarray], complementarity: Union[float, np.ndarray]) -> Any:
         """True (a bool, or elementwise for arrays) where the answer is confirmed."""
