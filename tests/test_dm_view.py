@@ -150,3 +150,58 @@ def test_a_dm_of_the_wrong_shape_or_with_nan_is_refused_in_words():
     with pytest.warns(RuntimeWarning, match=r"parameter 'v' entry \[3,0\] is inf; no expression"):
         solver.reset_parameters({"v": optas.DM([1.0, 2.0, 3.0, np.inf])})  # v[3] is unused: passed on
     assert solver._p[-1] == np.inf
+
+
+def test_a_result_the_caller_keeps_never_changes_and_a_dropped_one_may_carry_the_next():
+    # a DM nobody but the view holds is written again in place (making one costs ~6 µs through SWIG);
+    # one the caller still holds, in a kept dict, a list or a name, is never touched
+    source = np.arange(6.0)
+    view = DMView(cs.Sparsity.dense(3, 2), source, np.arange(6))
+    kept, values = [], []
+    for k in range(6):
+        source[:] = np.arange(6.0) * (k + 1)
+        dm = view()
+        np.testing.assert_array_equal(dm.full(), (np.arange(6.0) * (k + 1)).reshape(2, 3).T)
+        if k % 2 == 0:
+            kept.append(dm)
+            values.append(dm.full().copy())
+        del dm
+    for dm, v in zip(kept, values):
+        np.testing.assert_array_equal(dm.full(), v)
+    assert len({id(dm) for dm in kept}) == len(kept)
+
+
+
+def test_a_dropped_result_is_written_again_instead_of_a_new_one(monkeypatch):
+    made = []
+    new_dm = _dm._new_dm
+    monkeypatch.setattr(_dm, "_new_dm", lambda sp: made.append(1) or new_dm(sp))
+    source = np.arange(3.0)
+    view = DMView(cs.Sparsity.dense(3, 1), source, np.arange(3))
+    for k in range(10):  # a control loop that reads each result and drops it
+        source[:] = k
+        assert np.all(np.asarray(view()) == k)
+    assert len(made) == 1
+    held = view()
+    source[:] = 42.0
+    assert np.all(np.asarray(view()) == 42.0) and np.all(np.asarray(held) == 9.0) and len(made) == 2
+    resized = view()
+    resized.resize(1, 2)  # changed in place, then dropped: not the pattern it was made with
+    del resized
+    again = view()
+    assert again.shape == (3, 1) and np.all(np.asarray(again) == 42.0) and len(made) == 3
+
+
+def test_solve_results_kept_across_solves_keep_their_values():
+    b = optas.OptimizationBuilder(T=1)
+    x = b.add_decision_variables("x", 2)
+    t = b.add_parameter("t", 2)
+    b.add_cost_term("c", optas.sumsqr(x - t))
+    solver = optas.CasADiSolver(b.build()).setup("qrqp", fast=True)
+    results = []
+    for k in range(5):
+        solver.reset_parameters({"t": [k, -k]})
+        results.append(solver.solve())
+        solver.solve()  # a result dropped at once, between the kept ones
+    for k, sol in enumerate(results):
+        np.testing.assert_allclose(sol["x"].full().ravel(), [k, -k], atol=1e-9)

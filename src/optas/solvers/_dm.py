@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import sys
 from typing import Any, Dict, List, Optional, Tuple, cast
 
 import casadi as cs
@@ -112,7 +113,11 @@ class DMView:
         source: a contiguous float64 array that stays the same object (it is read by address).
         index: positions in ``source`` of the nonzeros, in that order.
 
-    Each call returns a new ``DM`` with the current values of ``source[index]``.
+    Each call returns a ``DM`` with the current values of ``source[index]`` that no one else holds:
+    the one of the previous call when nothing but this view refers to it any more (a control loop
+    that reads each result and drops it: making a ``DM`` through SWIG costs about 6 µs, writing its
+    values 0.3 µs), else a new one. A result someone keeps, in a dict, a list or a name, is never
+    written again.
     """
 
     def __init__(self, sparsity: cs.Sparsity, source: np.ndarray, index: np.ndarray):
@@ -135,14 +140,23 @@ class DMView:
             self._address = self._gathered.ctypes.data
             self._values = self._gathered
         self._fast = fast_path_works()
+        self._last: Optional[cs.DM] = None
+        self._head: Any = None  # its sparsity node and the begin and end of its nonzeros, read in place
+        self._last_head: List[int] = []  # ... as they were when it was made
 
     def __call__(self) -> cs.DM:
         if not self._contiguous:
             np.take(self._source, self._index, out=self._gathered)
         if not self._fast:
             return cs.DM(self.sparsity, self._values)
-        dm = _new_dm(self.sparsity)
-        ctypes.memmove(_nonzeros_address(dm), self._address, self._nbytes)
+        dm = self._last
+        # 3: this attribute, the name dm and getrefcount's own argument, so no one else can see the
+        # values change; and the same pattern and buffer as made (whoever dropped it may have resized it)
+        if dm is None or sys.getrefcount(dm) > 3 or self._head[:] != self._last_head:
+            dm = self._last = _new_dm(self.sparsity)
+            self._head = _HEAD.from_address(int(dm.this) + _NODE)  # valid while this view holds dm
+            self._last_head = self._head[:]
+        ctypes.memmove(self._last_head[1], self._address, self._nbytes)
         return dm
 
 
