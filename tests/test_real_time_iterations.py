@@ -188,14 +188,19 @@ def _qp():
     return b.build()
 
 
+def solve_from_one_one(solver: optas.CasADiSolver, t: np.ndarray) -> np.ndarray:
+    """``solver``'s answer from the seed (1, 1) at target ``t``: what each batch entry must equal."""
+    solver.reset_initial_seed({"x": [1.0, 1.0]})
+    solver.reset_parameters({"t": t})
+    return np.asarray(solver.solve()["x"]).ravel()
+
+
 def test_a_batch_of_real_time_iterations_gives_each_entrys_solve():
     solver = optas.CasADiSolver(circle_problem()).setup("sqpmethod", real_time_iterations=1, fast=True)
     targets = [np.array([0.6, 0.3]), np.array([-0.2, 0.5]), np.array([2.0, 0.0])]  # the last needs no step
     batch = solver.solve_batch([{"t": t} for t in targets], [{"x": [1.0, 1.0]}] * 3, engine="serial")
     for i, t in enumerate(targets):
-        solver.reset_initial_seed({"x": [1.0, 1.0]})
-        solver.reset_parameters({"t": t})
-        x = np.asarray(solver.solve()["x"]).ravel()
+        x = solve_from_one_one(solver, t)
         assert batch.success[i] == solver.did_solve()
         # not bitwise: qpOASES (sqpmethod's default QP) warm-starts from its previous solve, solve() alike
         np.testing.assert_allclose(np.asarray(batch[i]["x"]).ravel(), x, rtol=0, atol=1e-12)
@@ -208,9 +213,7 @@ def test_a_batch_of_generated_real_time_steps_is_answered_by_the_map_as_each_ent
     targets = [np.array([0.6, 0.3]), np.array([-0.2, 0.5]), np.array([2.0, 0.0]), np.array([0.1, -0.9])]
     batch = solver.solve_batch([{"t": t} for t in targets], [{"x": [1.0, 1.0]}] * len(targets), engine="serial")
     for i, t in enumerate(targets):
-        solver.reset_initial_seed({"x": [1.0, 1.0]})
-        solver.reset_parameters({"t": t})
-        x = np.asarray(solver.solve()["x"]).ravel()
+        x = solve_from_one_one(solver, t)
         assert batch.success[i] == solver.did_solve()
         np.testing.assert_allclose(np.asarray(batch[i]["x"]).ravel(), x, rtol=0, atol=1e-12)
         words = "real-time iteration" if "real-time" in solver.status.status else "KKT and bounds checked"

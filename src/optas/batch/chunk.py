@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
 
 import numpy as np
 
+from ..solvers.status import real_time_words
+
 if TYPE_CHECKING:
     from ..solvers.base import Solver
     from .native import NativeBatch
@@ -73,8 +75,7 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
         violation[:] = viol
         words = f"solved (KKT and bounds checked, {native.parallelization} map)"
         k = native.real_time_iterations
-        steps = (f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged "
-                 f"({native.parallelization} map)")
+        steps = real_time_words(k, f"{native.parallelization} map")
         for i in np.flatnonzero(confirmed):
             success[i], status[i] = True, steps if real_time[i] else words
             if real_time[i] and k == 1:  # one step exactly: it did not converge at the seed

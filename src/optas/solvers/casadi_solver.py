@@ -23,7 +23,7 @@ from .casadi_options import (
 )
 from .fast_path import _message
 from .staged import StepOrder, StepOrderedCall, reordered_nlp
-from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category, real_time_words
 
 #: NLP plugins handed the problem in step order when it has an optimal-control layout
 #: (:mod:`optas.stages`), unless the caller sets ``structure_detection`` itself
@@ -480,7 +480,7 @@ class CasADiSolver(Solver):
         if failure_category(backend) != "maximum iterations":
             return report._replace(stats=stats)
         k = self.real_time_iterations
-        words = f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged (backend: {backend})"
+        words = real_time_words(k, f"backend: {backend}")
         return report._replace(converged=True, status=words, stats=stats, result=SOLUTION, optimal=False)
 
     def _no_iterate(self, stats) -> bool:

@@ -33,7 +33,7 @@ from ..optimization import Optimization, violation_measure
 from ._numeric import BufferedFunction
 from .casadi_options import native_stdout_silenced
 from .staged import StepOrder
-from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, real_time_words
 from .whole_loop import GeneratedLoop, KKTTest, generated_nlp_loop, lock_for
 
 #: the plugin's numeric inputs that the data function provides, in its output order
@@ -72,6 +72,7 @@ class FastCall:
         self.kind = kind
         self.order = step_order
         self.real_time_iterations = int(real_time_iterations)
+        self._real_time_status = real_time_words(self.real_time_iterations, "compiled solver loop")
         options = dict(options)
         options["error_on_fail"] = True
         with native_stdout_silenced():
@@ -290,9 +291,8 @@ class FastCall:
                                    max_violation=float(violation))
         elif self.kkt.real_time_answer(violation, stationarity, size, complementarity):
             # its steps ran, none of its QPs failed: a real-time answer, judged by its constraints
-            k = self.real_time_iterations
-            report = BackendReport(True, f"real-time iteration: {k} SQP step{'s' if k > 1 else ''}, not converged "
-                                         "(compiled solver loop)", {"iter_count": 1} if k == 1 else {}, SOLUTION,
+            report = BackendReport(True, self._real_time_status,
+                                   {"iter_count": 1} if self.real_time_iterations == 1 else {}, SOLUTION,
                                    max_violation=float(violation), optimal=False)
         else:  # the generated loop returns 0 whatever happened: the plugin says what it was
             return self._call_chain(x0, p, lam_x0, lam_g0)

@@ -37,6 +37,12 @@ def failure_category(backend_status: str) -> str:
     return "not converged"
 
 
+def real_time_words(steps: int, how: str) -> str:
+    """The status of a real-time iteration that took its ``steps`` SQP steps without converging;
+    ``how``: what ran it, or the backend's own words."""
+    return f"real-time iteration: {steps} SQP step{'s' if steps > 1 else ''}, not converged ({how})"
+
+
 class BackendReport(NamedTuple):
     """What a backend's ``_solve()`` says about the solve it just ran.
 
