@@ -262,6 +262,27 @@ def test_real_time_steps_over_hpipm_run_as_one_generated_loop_with_the_interpret
         seed = answers[1]
 
 
+def test_a_generated_loop_is_cached_by_its_hpipm_options_too():
+    # CasADi's serialized HPIPM call leaves HPIPM's own options out: a loop keyed by it alone came
+    # from the cache of an earlier setup with other HPIPM options, and ran with those
+    from optas.solvers.auto import SQP_RTI_STEPS
+
+    opt = point_mass_plan(20, True, True)
+    hpipm = SQP_RTI_STEPS["qpsol_options"]["hpipm"]
+    answers = {}
+    for iter_max in (30, 2):
+        options = dict(SQP_RTI_STEPS, qpsol_options={"hpipm": dict(hpipm, iter_max=iter_max)})
+        for kind, compile in (("loop", True), ("chain", False)):
+            solver = optas.CasADiSolver(opt).setup("sqpmethod", options, fast=True, compile=compile,
+                                                   real_time_iterations=1)
+            assert (solver._fast.loop is not None) == compile
+            solver.reset_initial_seed({"pm/y/x": np.zeros((2, 20))})
+            answers[kind, iter_max] = solver.solve()["pm/y"].full()
+    for iter_max in (30, 2):
+        np.testing.assert_allclose(answers["loop", iter_max], answers["chain", iter_max], rtol=0, atol=1e-8)
+    assert np.abs(answers["chain", 2] - answers["chain", 30]).max() > 1e-3
+
+
 def test_without_real_time_iterations_a_short_trajectory_keeps_its_sqp_rule():
     opt = point_mass_plan(20, True, True)
     assert choose(opt).options["qpsol"] == "qrqp"

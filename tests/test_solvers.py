@@ -180,7 +180,8 @@ QUIET = {
 # scpgen/qrsqp need a QP with a special structure: left out and named here rather than skipped.
 NLP_BATTERY = [n for n in ("ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno", "sleqp", "alpaqa",
                            "knitro", "snopt", "worhp") if n in available_plugins()["nlp"]]
-QP_BATTERY = [n for n in ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "ipqp", "gurobi", "cplex")
+QP_BATTERY = [n for n in ("qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "ipqp", "hpipm", "gurobi",
+                        "cplex")
               if n in available_plugins()["qp"]]
 LP_BATTERY = [n for n in ("clp", "cbc") if n in available_plugins()["qp"]]
 MILP_QP = [n for n in ("highs", "cbc", "gurobi", "cplex") if n in available_plugins()["qp"]]
@@ -284,7 +285,7 @@ def test_battery_reaches_known_optimum(case_name: str, solver_name: str):
 def test_battery_covers_every_installed_plugin():
     """The battery is not a subset picked to pass: each installed plugin of the issue's lists is in it."""
     wanted_nlp = {"ipopt", "sqpmethod", "blocksqp", "fatrop", "bonmin", "uno"}
-    wanted_qp = {"qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp"}
+    wanted_qp = {"qpoases", "osqp", "qrqp", "proxqp", "highs", "daqp", "piqp", "hpipm"}
     assert wanted_nlp <= set(NLP_BATTERY)
     assert wanted_qp <= set(QP_BATTERY)
     for case_name, case in CASES.items():
@@ -452,3 +453,52 @@ def test_a_rescue_after_a_backend_error_keeps_the_first_plugins_words():
 
     report = BackendReport(False, None, {}, SEED, failure="backend error: fatrop could not start")
     assert _words(report) == "backend error: fatrop could not start"
+
+
+def test_hpipm_says_in_words_why_it_stopped():
+    # CasADi reports HPIPM's status as its number (1): the words come from HPIPM's hpipm_status enum
+    case = CASES["qp_eq_ineq"]
+    solver = optas.CasADiSolver(case.build()).setup("hpipm", {"hpipm": {"iter_max": 1}})
+    _solve(case, solver)
+    assert not solver.did_solve()
+    assert solver.status.status == "maximum iterations (backend: maximum iterations reached (1))", solver.status
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_hpipm_solves_a_qp_without_stages_as_one_stage(fast):
+    # CasADi's HPIPM interface finds no stages by itself: it answered NaN, and crashed the process on
+    # a QP without rows
+    for name in ("qp_eq_ineq", "unconstrained_qp"):
+        case = CASES[name]
+        solver = optas.CasADiSolver(case.build()).setup("hpipm", fast=fast, compile=fast)
+        if fast:  # HPIPM's loop generated and compiled with the problem's QP data
+            assert solver._fast.compiled == "solver loop and problem functions"
+        x = np.asarray(_solve(case, solver)["x"]).ravel()
+        assert solver.did_solve(), solver.status
+        np.testing.assert_allclose(x, case.x, atol=1e-6)
+
+
+@pytest.mark.parametrize("plugin,given", [
+    ("hpipm", {"hpipm": {"iter_mx": 5}}),
+    ("sqpmethod", {"qpsol": "hpipm", "qpsol_options": {"hpipm": {"iter_mx": 5}}}),
+])
+def test_an_option_hpipm_does_not_have_is_named_with_the_nearest_ones(plugin, given):
+    # CasADi's own refusal says "Unknown option." and not which
+    from optas.exceptions import UnknownOptionError
+
+    with pytest.raises(UnknownOptionError, match="HPIPM has no option 'iter_mx'; nearest: 'iter_max'"):
+        optas.CasADiSolver(CASES["qp_eq_ineq"].build()).setup(plugin, given)
+
+
+def test_every_hpipm_option_optas_suggests_is_one_casadis_hpipm_takes():
+    import casadi
+
+    from optas.solvers.casadi_options import HPIPM_OPTIONS
+
+    x = casadi.SX.sym("x", 2)
+    qp = {"x": x, "f": casadi.sumsqr(x), "g": x[0] + x[1]}
+    structure = {"N": 0, "nx": [2], "nu": [0], "ng": [1]}
+    for name in HPIPM_OPTIONS:
+        casadi.qpsol("q", "hpipm", qp, dict(structure, hpipm={name: "speed" if name == "mode" else 1}))
+    with pytest.raises(RuntimeError, match="Unknown option"):
+        casadi.qpsol("q", "hpipm", qp, dict(structure, hpipm={"no_such_option": 1}))

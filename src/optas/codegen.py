@@ -170,14 +170,16 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
 
 def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbose: bool = False,
                      patch: Optional[Callable[[str], str]] = None, patch_id: str = "",
-                     libraries: Sequence[str] = ()) -> cs.Function:
+                     libraries: Sequence[str] = (), plugin_options: Optional[dict] = None) -> cs.Function:
     """Return a compiled twin of ``f`` (same inputs and outputs), from the disk cache when present.
 
     ``patch`` (named ``patch_id`` in the cache key) rewrites the generated source: see :func:`_build_library`.
     ``libraries``: archives linked after the source (what a plugin's generated calls need:
-    :func:`plugin_build_needs`).
+    :func:`plugin_build_needs`). ``plugin_options``: the options of the plugins ``f`` calls, part
+    of the cache key (:func:`options_key`).
     """
-    extra = ((patch_id,) if patch else ()) + tuple(libraries)
+    extra = (((patch_id,) if patch else ()) + tuple(libraries)
+             + ((options_key(plugin_options),) if plugin_options is not None else ()))
     library = _build_library([f], function_hash(f, flags, extra), f.name(), flags, verbose, patch, libraries)
     return f if library is None else cs.external(f.name(), str(library))
 
@@ -289,6 +291,13 @@ def compiled_dependencies(key_function: cs.Function, make_nlp: Callable[[], dict
         twin.generate_dependencies(source)
 
     return _build_library([], key, "optas_deps", DEPENDENCY_FLAGS, verbose, write_source=write)
+
+
+def options_key(options: dict) -> str:
+    """``options`` as cache-key text. A plugin call's serialized form, which :func:`function_hash`
+    reads, does not hold every option: CasADi's HPIPM call leaves HPIPM's own out (``iter_max``,
+    ``mode``, the tolerances), although its generated code sets them."""
+    return json.dumps(options, sort_keys=True, default=lambda v: v.tolist() if hasattr(v, "tolist") else repr(v))
 
 
 def _plain(value: object) -> object:

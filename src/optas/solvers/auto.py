@@ -115,12 +115,16 @@ SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
 #: rounds interleaved with qrqp: median 0.84 ms and p99 1.10 ms per cycle, every cycle solved, against
 #: 0.68–0.72 and 3.0–3.3 ms over qrqp (SQP_MEDIUM), whose active set grows by one obstacle row per
 #: iteration (~0.13 ms each) when the target passes behind the obstacle; the same tracking. Its
-#: "speed_abs" mode with residuals to 1e-9 and a first barrier parameter of 1: repeated real-time steps at
-#: fixed parameters then end within 3e-6 of IPOPT's optimum on the point-mass plans of the tests (1e-4 at
-#: the mode's own tolerances; residuals to 1e-10 took 5.7 ms a cycle). To convergence HPIPM's answers never
-#: met sqpmethod's tolerance, so this rule is for real-time iterations only.
+#: "speed_abs" mode with residuals to 1e-9 and a first barrier parameter of 0.1: repeated real-time steps at
+#: fixed parameters then end within 4e-6 of IPOPT's optimum on the point-mass plans of the tests (1e-4 at
+#: the mode's own tolerances; residuals to 1e-10 took 5.7 ms a cycle). A barrier parameter stopped at 1e-6
+#: or 1e-7 instead took 10–20 % off the arm's cycle, but those plans then ended 1e-3 to 6e-3 from the
+#: optimum (an interior point keeps μ/λ off its active bounds); starting it at 0.1 rather than 1 took 8 %
+#: off (14 blocks of 50 cycles, interleaved), at the same accuracy; at 0.01 7 % of the arm's cycles
+#: failed. To convergence HPIPM's answers never met sqpmethod's tolerance, so this rule is for
+#: real-time iterations only.
 SQP_RTI_STEPS = {"qpsol": "hpipm", "convexify_strategy": "eigen-reflect",
-                 "qpsol_options": {"hpipm": {"mode": "speed_abs", "mu0": 1.0, "res_g_max": 1e-9, "res_b_max": 1e-9,
+                 "qpsol_options": {"hpipm": {"mode": "speed_abs", "mu0": 0.1, "res_g_max": 1e-9, "res_b_max": 1e-9,
                                              "res_d_max": 1e-9, "res_m_max": 1e-9}}}
 #: fatrop on a long plan in step order, to a tolerance of 1e-6 (IPOPT's acceptable level). At its
 #: default 1e-8 it stopped at a tiny step, reported as a failure, on 8 of 18 variants of the benchmarks'

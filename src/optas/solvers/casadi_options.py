@@ -50,6 +50,10 @@ TIGHT: Dict[str, dict] = {
     "osqp": {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8}},
     # proxqp's default eps_abs (1e-3 relative to the data) leaves bounds off by ~4e-6
     "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+    # HPIPM's residual-based modes never exit on a QP without inequalities (they run to the iteration
+    # limit and report it, with the answer right); its "speed_abs" mode stops on the barrier
+    # parameter alone, here at 1e-10
+    "hpipm": {"hpipm": {"mode": "speed_abs"}},
     # alpaqa's default ALM tolerances leave inequalities off by ~2e-6
     "alpaqa": {"alpaqa": {"alm.tolerance": 1e-9, "alm.dual_tolerance": 1e-9}},
 }
@@ -77,6 +81,9 @@ STATUS_NAMES: Dict[str, Dict[int, str]] = {
     "daqp": {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cycling detected",
              -3: "unbounded", -4: "iteration limit reached", -5: "nonconvex problem",
              -6: "initial working set overdetermined"},
+    # HPIPM's hpipm_status enum
+    "hpipm": {0: "success", 1: "maximum iterations reached", 2: "stopped at the minimum step length",
+              3: "NaN in the solution", 4: "infeasible: inconsistent equality constraints"},
     # CasADi's fatrop interface reports 0 on success and 1 on every failure; fatrop's own reason is
     # its return flag (FATROP_FLAGS), which named_status prefers
     "fatrop": {0: "success", 1: "not solved"},
@@ -185,6 +192,28 @@ FATROP_OPTIONS = (
     "theta_min", "theta_min_fact", "tiny_step_tol", "tiny_step_y_tol", "tol", "tol_acceptable", "tolerance",
     "watchdog_shortened_iter_trigger", "watchdog_trial_iter_max",
 )
+
+
+#: the HPIPM options CasADi's interface takes (inside ``{"hpipm": {...}}``; tests/test_solvers.py
+#: checks each), the names a mistyped one is compared with
+HPIPM_OPTIONS = (
+    "abs_form", "alpha_min", "comp_dual_sol_eq", "comp_res_exit", "cond_pred_corr", "iter_max", "itref_corr_max",
+    "itref_pred_max", "lam_min", "lq_fact", "mode", "mu0", "pred_corr", "reg_prim", "res_b_max", "res_d_max",
+    "res_g_max", "res_m_max", "stat_max", "t_min", "warm_start",
+)
+
+
+def check_hpipm_options(options: Mapping[str, Any]) -> None:
+    """Refuse an HPIPM option CasADi's interface does not take (``options["hpipm"]``), with the nearest
+    ones: CasADi's own refusal names none ("Unknown option.").
+
+    Raises:
+        UnknownOptionError: naming the option and the nearest ones.
+    """
+    for name in dict(options.get("hpipm") or {}):
+        if name not in HPIPM_OPTIONS:
+            raise UnknownOptionError(f"HPIPM has no option {name!r}; nearest: "
+                                     f"{closest_names(name, HPIPM_OPTIONS)} ({len(HPIPM_OPTIONS)} options in all)")
 
 
 @functools.cache

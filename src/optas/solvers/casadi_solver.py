@@ -17,6 +17,7 @@ from .base import Solver
 from .casadi_options import (
     NO_ITERATE_WHEN_INFEASIBLE,
     check_fatrop_options,
+    check_hpipm_options,
     native_stdout_silenced,
     plugin_options,
     plugin_stats,
@@ -117,7 +118,8 @@ class CasADiSolver(Solver):
                 QP plugin (``"qpoases"``, ``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"highs"``, ...).
                 ``"fatrop"`` gets a trajectory in step order (:mod:`optas.stages`,
                 :attr:`stage_structure`) unless ``structure_detection`` is among the options, and so
-                does ``"sqpmethod"`` with ``qpsol: "hpipm"`` unless HPIPM's ``N`` is.
+                does ``"sqpmethod"`` with ``qpsol: "hpipm"`` unless HPIPM's ``N`` is. The QP plugin
+                ``"hpipm"`` gets the whole QP as one stage unless ``N`` is among its options.
             solver_options: options passed to the plugin (copied, never mutated). They go over
                 optas's defaults (:mod:`optas.solvers.casadi_options`): quiet (nothing printed per
                 solve unless you set a print option), tight enough that a solved answer holds its
@@ -262,6 +264,8 @@ class CasADiSolver(Solver):
             options.setdefault("discrete", self.opt.discrete())
         if name == "fatrop":
             check_fatrop_options(options)
+        if options.get("qpsol") in STAGED_QP:
+            check_hpipm_options(options.get("qpsol_options") or {})
         # optas never reads the parameters' multipliers; computing them costs a gradient in p per solve.
         options.setdefault("calc_lam_p", False)
         options.setdefault("print_time", False)  # every nlpsol prints a timing table per solve by default
@@ -383,6 +387,12 @@ class CasADiSolver(Solver):
             options["daqp"] = {"eps_prox": 1e-2, **dict(options.get("daqp", {}))}
         self._qp_data = self.opt.qp_function(bounds_as_rows=False)
         sp = self._qp_data.sparsity_out
+        if name in STAGED_QP:
+            check_hpipm_options(options)
+        if name in STAGED_QP and "N" not in options:
+            # CasADi's HPIPM interface finds no stages by itself (NaN answers; a QP without rows crashed
+            # the process): all of the QP as one stage of states
+            options.update(N=0, nx=[self.opt.nx], nu=[0], ng=[sp(2).size1()])
         self._kind = "qp"
         self._options = options
         self._make_plugin = lambda opts: cs.conic("optas_qp", name, {"h": sp(0), "a": sp(2)}, opts)

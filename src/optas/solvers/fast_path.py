@@ -34,7 +34,7 @@ from ._numeric import BufferedFunction
 from .casadi_options import native_stdout_silenced
 from .staged import StepOrder
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, real_time_words
-from .whole_loop import GeneratedLoop, KKTTest, generated_nlp_loop, lock_for
+from .whole_loop import PATCH_ID, GeneratedLoop, KKTTest, complete_hpipm_options, generated_nlp_loop, lock_for
 
 #: the plugin's numeric inputs that the data function provides, in its output order
 # (for a QP, "b" — the constant of the linear rows g = A x + b — goes to the check only)
@@ -103,7 +103,8 @@ class FastCall:
         needs = plugin_build_needs(plugin_name) if want and kind == "qp" else None
         if needs is not None:
             try:  # the whole solve, plugin loop included, as one C library
-                self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check), *needs))
+                self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check), *needs,
+                                                                 plugin_options=options, hpipm_complete=True))
                 self.compiled = "solver loop and problem functions"
             except Exception:
                 pass  # this plugin's loop has no C code generation: it keeps its native loop
@@ -305,7 +306,13 @@ def _message(e: Exception) -> str:
     return lines[-1] if lines else type(e).__name__
 
 
-def _compile_quietly(f: cs.Function, flags: Tuple[str, ...] = (), libraries: Tuple[str, ...] = ()) -> cs.Function:
+def _compile_quietly(f: cs.Function, flags: Tuple[str, ...] = (), libraries: Tuple[str, ...] = (),
+                     plugin_options: Optional[dict] = None, hpipm_complete: bool = False) -> cs.Function:
+    """``f`` compiled, or an exception; ``hpipm_complete``: its source patched by
+    :func:`~optas.solvers.whole_loop.complete_hpipm_options` (CasADi's generated HPIPM call leaves
+    options uninitialised)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a failed compile must fall back, not half-work
-        return compile_function(f, (*DEFAULT_FLAGS, *flags), libraries=libraries)
+        return compile_function(f, (*DEFAULT_FLAGS, *flags), libraries=libraries, plugin_options=plugin_options,
+                                patch=complete_hpipm_options if hpipm_complete else None,
+                                patch_id=f"{PATCH_ID}, complete" if hpipm_complete else "")

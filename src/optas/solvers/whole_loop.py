@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Any, Callable, Dict, NamedTuple, Optional, Uni
 import casadi as cs
 import numpy as np
 
-from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags, plugin_build_needs
+from ..codegen import LARGE_CODE, compile_function, function_hash, nlp_flags, options_key, plugin_build_needs
 from ..optimization import Optimization, finite_or_inf, violation_measure
 
 if TYPE_CHECKING:
@@ -313,7 +313,8 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
     out = [cs.vertcat(x, lam_x, lam_g, *checks)]
     flags = nlp_flags(instructions)
     # named by its hash: the lock of a library is found by the function's name
-    name = f"optas_nlp_loop_{function_hash(cs.Function('optas_nlp_loop', [z], out), flags)[:12]}"
+    name = ("optas_nlp_loop_"
+            f"{function_hash(cs.Function('optas_nlp_loop', [z], out), flags, [options_key(options)])[:12]}")
     f = cs.Function(name, [z], out)
     flags = (*flags, *extra_flags, f"-DCASADI_MAX_NUM_THREADS={MAX_MEMORIES}")
     patches = ((lambda source: reentrant(complete_hpipm_options(source)), f"{PATCH_ID}, reentrant"),
@@ -322,7 +323,8 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
         with warnings.catch_warnings():
             warnings.simplefilter("error", RuntimeWarning)  # a failed compile falls back, it does not half-work
             try:
-                compiled = compile_function(f, flags, patch=patch, patch_id=patch_id, libraries=libraries)
+                compiled = compile_function(f, flags, patch=patch, patch_id=patch_id, libraries=libraries,
+                                            plugin_options=options)
             except ValueError:
                 continue  # not the source the patch expects: reentrant, next without it, used under a lock
             except (RuntimeError, RuntimeWarning):
