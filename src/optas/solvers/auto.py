@@ -112,8 +112,8 @@ SQP_MEDIUM = {"qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter"
 SQP_QUADRATIC_COST = {"qpsol": "qrqp", "max_iter": 100}
 #: real-time iterations over HPIPM (acados' Riccati-recursion interior point) in step order: the arm MPC
 #: of the benchmarks (KUKA LWR, T = 20, 280 variables, a sphere obstacle at every step), 300 cycles, two
-#: rounds interleaved with qrqp: median 0.84 ms and p99 1.10 ms per cycle, every cycle solved, against
-#: 0.68–0.72 and 3.0–3.3 ms over qrqp (SQP_MEDIUM), whose active set grows by one obstacle row per
+#: rounds interleaved with qrqp: median 0.71–0.76 ms and p99 1.10–1.21 ms per cycle, every cycle solved,
+#: against 0.74–0.77 and 3.4–3.5 ms over qrqp (SQP_MEDIUM), whose active set grows by one obstacle row per
 #: iteration (~0.13 ms each) when the target passes behind the obstacle; the same tracking. Its
 #: "speed_abs" mode with residuals to 1e-9 and a first barrier parameter of 0.1: repeated real-time steps at
 #: fixed parameters then end within 4e-6 of IPOPT's optimum on the point-mass plans of the tests (1e-4 at

@@ -52,7 +52,7 @@ TIGHT: Dict[str, dict] = {
     "proxqp": {"proxqp": {"eps_abs": 1e-9}},
     # HPIPM's residual-based modes never exit on a QP without inequalities (they run to the iteration
     # limit and report it, with the answer right); its "speed_abs" mode stops on the barrier
-    # parameter alone, here at 1e-10
+    # parameter alone (at its default 1e-8: at 1e-10 it too ran to the limit there)
     "hpipm": {"hpipm": {"mode": "speed_abs"}},
     # alpaqa's default ALM tolerances leave inequalities off by ~2e-6
     "alpaqa": {"alpaqa": {"alm.tolerance": 1e-9, "alm.dual_tolerance": 1e-9}},

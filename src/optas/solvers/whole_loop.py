@@ -312,7 +312,7 @@ def generated_nlp_loop(opt: Optimization, plugin_name: str, make_plugin: Callabl
     checks = kkt_checks(opt)(x, p, lam_g, lam_x)
     out = [cs.vertcat(x, lam_x, lam_g, *checks)]
     flags = nlp_flags(instructions)
-    # named by its hash: the lock of a library is found by the function's name
+    # named by its hash, options included: the lock of a library is found by the function's name
     name = ("optas_nlp_loop_"
             f"{function_hash(cs.Function('optas_nlp_loop', [z], out), flags, [options_key(options)])[:12]}")
     f = cs.Function(name, [z], out)
