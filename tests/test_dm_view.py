@@ -116,9 +116,18 @@ def _two_label_solver():
     return optas.CasADiSolver(b.build()).setup("ipopt")
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_dm_seeds_and_parameters_are_written_as_their_arrays_are(fast, monkeypatch):
-    if not fast:  # the layout probe failed: every DM goes through its NumPy conversion
+def test_dm_inputs_are_copied_by_one_native_call_here():
+    # with a C compiler (as on this machine) the copy must be native, or every DM input costs more
+    assert _dm.native_dm_copy() is not None
+
+
+@pytest.mark.parametrize("path", ["native", "ctypes", "numpy"])
+def test_dm_seeds_and_parameters_are_written_as_their_arrays_are(path, monkeypatch):
+    import optas.solvers.base
+
+    if path != "native":  # no compiler: ctypes reads and a memmove
+        monkeypatch.setattr(optas.solvers.base, "native_dm_copy", lambda: None)
+    if path == "numpy":  # the layout probe failed: every DM goes through its NumPy conversion
         monkeypatch.setattr(_dm, "fast_path_works", lambda: False)
     solver = _two_label_solver()
     T = np.arange(6.0).reshape(3, 2) - 2.5

@@ -38,7 +38,7 @@ import numpy as np
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..layout import Slot
 from ..optimization import ConstraintCheck, Optimization, Violation
-from ._dm import DMView, dense_head, dense_values
+from ._dm import DMView, dense_head, dense_values, native_dm_copy
 from ._numeric import BufferedFunction
 from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
@@ -106,6 +106,7 @@ class Solver(abc.ABC):
         self._x0: np.ndarray = np.zeros(nx)
         self._p: np.ndarray = np.zeros(np_)
         self._x0_address, self._p_address = int(self._x0.ctypes.data), int(self._p.ctypes.data)
+        native_dm_copy()  # compiled or loaded now, not at a control loop's first DM input
         self.layout = optimization.layout
         # concat(x, p) of the last solve; the result DMs are read straight out of it
         self._xp: np.ndarray = np.zeros(nx + np_)
@@ -171,17 +172,9 @@ class Solver(abc.ABC):
 
     def _write_dm(self, target: np.ndarray, slot: Slot, value: cs.DM) -> bool:
         """Copy a dense ``DM`` of the slot's shape (or a vector of its size, for a vector slot) straight
-        from its memory into ``target``: about 1.5 µs per ``DM``, against ~8 µs through a NumPy array.
-        False (nothing written) when it is not such a ``DM``: the caller then converts it, and refuses
-        a wrong shape in words."""
-        head = dense_head(value)
-        if head is None:
-            return False
-        dm_m, dm_n, address = head
-        m, n = slot.shape
-        if (dm_m != m or dm_n != n) and not (dm_m * dm_n == m * n and (dm_m == 1 or dm_n == 1)
-                                             and (m == 1 or n == 1)):
-            return False
+        from its memory into ``target``: about 1 µs per ``DM`` (one native call, :func:`native_dm_copy`;
+        1.5 µs through ctypes reads), against ~8 µs through a NumPy array. False (nothing written) when
+        it is not such a ``DM``: the caller then converts it, and refuses a wrong shape in words."""
         if target is self._p:
             base = self._p_address
         elif target is self._x0:
@@ -191,6 +184,17 @@ class Solver(abc.ABC):
             if address_of is None:
                 return False
             base = address_of
+        m, n = slot.shape
+        copy = native_dm_copy()
+        if copy is not None:
+            return copy(int(value.this), base + 8 * slot.start, m, n) == 0
+        head = dense_head(value)
+        if head is None:
+            return False
+        dm_m, dm_n, address = head
+        if (dm_m != m or dm_n != n) and not (dm_m * dm_n == m * n and (dm_m == 1 or dm_n == 1)
+                                             and (m == 1 or n == 1)):
+            return False
         ctypes.memmove(base + 8 * slot.start, address, 8 * m * n)  # both column-major: one copy
         return True
 
