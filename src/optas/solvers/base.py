@@ -106,7 +106,8 @@ class Solver(abc.ABC):
         self._x0: np.ndarray = np.zeros(nx)
         self._p: np.ndarray = np.zeros(np_)
         self._x0_address, self._p_address = int(self._x0.ctypes.data), int(self._p.ctypes.data)
-        native_dm_copy()  # compiled or loaded now, not at a control loop's first DM input
+        # made (compiled, or loaded from the cache) now, not at a control loop's first DM input
+        self._dm_copy = native_dm_copy()
         self.layout = optimization.layout
         # concat(x, p) of the last solve; the result DMs are read straight out of it
         self._xp: np.ndarray = np.zeros(nx + np_)
@@ -185,9 +186,8 @@ class Solver(abc.ABC):
                 return False
             base = address_of
         m, n = slot.shape
-        copy = native_dm_copy()
-        if copy is not None:
-            return copy(int(value.this), base + 8 * slot.start, m, n) == 0
+        if self._dm_copy is not None:
+            return self._dm_copy(int(value.this), base + 8 * slot.start, m, n) == 0
         head = dense_head(value)
         if head is None:
             return False

@@ -104,7 +104,7 @@ class FastCall:
         if needs is not None:
             try:  # the whole solve, plugin loop included, as one C library
                 self._single = BufferedFunction(_compile_quietly(self._graph(opt, data, check), *needs,
-                                                                 plugin_options=options, hpipm_complete=True))
+                                                                 plugin_options=options))
                 self.compiled = "solver loop and problem functions"
             except Exception:
                 pass  # this plugin's loop has no C code generation: it keeps its native loop
@@ -306,13 +306,12 @@ def _message(e: Exception) -> str:
     return lines[-1] if lines else type(e).__name__
 
 
-def _compile_quietly(f: cs.Function, flags: Tuple[str, ...] = (), libraries: Tuple[str, ...] = (),
-                     plugin_options: Optional[dict] = None, hpipm_complete: bool = False) -> cs.Function:
-    """``f`` compiled, or an exception; ``hpipm_complete``: its source patched by
-    :func:`~optas.solvers.whole_loop.complete_hpipm_options` (CasADi's generated HPIPM call leaves
-    options uninitialised)."""
+def _compile_quietly(f: cs.Function, flags: Tuple[str, ...], libraries: Tuple[str, ...],
+                     plugin_options: dict) -> cs.Function:
+    """A QP's whole solve ``f`` compiled (keyed by its plugin's options too), or an exception; an HPIPM
+    call in its source gets HPIPM's defaults first (:func:`~optas.solvers.whole_loop.complete_hpipm_options`:
+    CasADi's generated call leaves some options uninitialised)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a failed compile must fall back, not half-work
         return compile_function(f, (*DEFAULT_FLAGS, *flags), libraries=libraries, plugin_options=plugin_options,
-                                patch=complete_hpipm_options if hpipm_complete else None,
-                                patch_id=f"{PATCH_ID}, complete" if hpipm_complete else "")
+                                patch=complete_hpipm_options, patch_id=f"{PATCH_ID}, complete")
