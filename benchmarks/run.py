@@ -463,8 +463,8 @@ def targets_rows() -> list[list[str]]:
     """Issue 16's targets against this run's JSONs (rows only for the cases that ran)."""
     rows = []
 
-    def add(target, value, ok):
-        rows.append([target, value, "yes" if ok else "NO"])
+    def add(target, value, ok):  # ok None: a reference row, measured but no target
+        rows.append([target, value, "ref" if ok is None else "yes" if ok else "NO"])
 
     tracik = load("tracik", "fig8_tracik")
     for manip in (0, 1):
@@ -486,24 +486,31 @@ def targets_rows() -> list[list[str]]:
                 extra <= 10.0)
     rows.extend(long_horizon_targets())
     ipopt_ours, pub = load("ours", "arm_mpc_ipopt"), load("published", "arm_mpc_ipopt")
-    for name, key in (("auto", "arm_mpc_fast"), ("auto, real-time iterations", "arm_mpc_auto-rti")):
+    # the 1 kHz target is the controller the issue proposes: one real-time SQP step per cycle from the
+    # shifted plan; the same problem solved to convergence each cycle is printed beside it, as reference
+    for name, key, is_target in (("auto, real-time iterations", "arm_mpc_auto-rti", True),
+                                 ("auto to convergence (reference)", "arm_mpc_fast", False)):
         fast = load("ours", key)
         if not fast or fast.get("status") != "ok":
             continue
+
+        def check(target, value, ok, is_target=is_target):
+            add(target, value, ok if is_target else None)
+
         t = stats_ms(fast)
-        add(f"arm MPC {name}: median <= 1 ms", f"{t['median']:.2f} ms", t["median"] <= 1.0)
-        add(f"arm MPC {name}: p99 <= 2 ms", f"{t['p99']:.2f} ms", t["p99"] <= 2.0)
-        add(f"arm MPC {name}: every cycle solved", solved_cell(fast), all(fast["solved"]))
-        add(f"arm MPC {name}: obstacle violated by <= 1 mm", f"{1e3 * min(fast['clearance_m']):.3f} mm",
-            min(fast["clearance_m"]) >= -1e-3)
+        check(f"arm MPC {name}: median <= 1 ms", f"{t['median']:.2f} ms", t["median"] <= 1.0)
+        check(f"arm MPC {name}: p99 <= 2 ms", f"{t['p99']:.2f} ms", t["p99"] <= 2.0)
+        check(f"arm MPC {name}: every cycle solved", solved_cell(fast), all(fast["solved"]))
+        check(f"arm MPC {name}: obstacle violated by <= 1 mm", f"{1e3 * min(fast['clearance_m']):.3f} mm",
+              min(fast["clearance_m"]) >= -1e-3)
         if ipopt_ours and ipopt_ours.get("status") == "ok":
             e_fast = sum(fast["pos_err_m"]) / len(fast["pos_err_m"])
             e_ref = sum(ipopt_ours["pos_err_m"]) / len(ipopt_ours["pos_err_m"])
-            add(f"arm MPC {name}: tracking within 10 % of IPOPT's", f"{1e3 * e_fast:.1f} / {1e3 * e_ref:.1f} mm",
-                e_fast <= 1.1 * e_ref)
+            check(f"arm MPC {name}: tracking within 10 % of IPOPT's", f"{1e3 * e_fast:.1f} / {1e3 * e_ref:.1f} mm",
+                  e_fast <= 1.1 * e_ref)
         if pub and pub.get("status") == "ok":
             r = stats_ms(pub)["median"] / t["median"]
-            add(f"arm MPC {name}: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
+            check(f"arm MPC {name}: >= 50x the published IPOPT (median)", f"{r:.1f}x", r >= 50)
     paired = load("ours", "arm_mpc_paired")
     if paired and paired.get("status") == "ok":  # one process, interleaved with qrqp's step
         med, p99 = ({k: 1e3 * v for k, v in paired[w].items()} for w in ("median_s", "p99_s"))
@@ -627,8 +634,11 @@ def report(jobs) -> str:
                          rows, ["arm MPC", "impl", "med ms", "p99 ms", "solved", "mean err mm", "min clear mm",
                                 "setup s", "configuration"]))
     targets = targets_rows()
-    if targets:  # every issue-16 target this run measured, yes or NO
-        sections.append(("issue 16 targets, measured in this run", targets, ["target", "measured", "holds"]))
+    if targets:  # every issue-16 target this run measured, yes or NO (and the reference rows, "ref")
+        sections.append(("issue 16 targets, measured in this run; 'ref': measured for reference, no target (the "
+                         "arm MPC solved to convergence every cycle: SQP needs up to 32 iterations when the "
+                         "obstacle becomes active; the 1 kHz target is the real-time controller)",
+                         targets, ["target", "measured", "holds"]))
 
     loads = []
     for j in jobs:

@@ -283,6 +283,39 @@ def test_a_generated_loop_is_cached_by_its_hpipm_options_too():
     assert np.abs(answers["chain", 2] - answers["chain", 30]).max() > 1e-3
 
 
+@pytest.mark.parametrize("quartic,obstacle", [(True, True), (False, True)])
+@pytest.mark.parametrize("compile", [False, True])
+def test_sqp_over_hpipm_to_convergence_says_it_solved_at_ipopts_optimum(quartic, obstacle, compile):
+    # in its "speed_abs" mode HPIPM leaves the multipliers of the dynamics rows at zero unless asked for
+    # them: sqpmethod's dual residual then never fell, and it stopped at a tiny step, reported as a failure
+    # at IPOPT's optimum
+    from optas.solvers.auto import SQP_RTI_STEPS
+
+    opt = point_mass_plan(20, quartic, obstacle)
+    solver = optas.CasADiSolver(opt).setup("sqpmethod", dict(SQP_RTI_STEPS, max_iter=50), fast=True,
+                                           compile=compile)
+    y = solver.solve()["pm/y"].full()
+    assert solver.did_solve(), solver.status
+    ref = optas.CasADiSolver(opt).setup("ipopt", {"ipopt.tol": 1e-10})
+    y_ref = ref.solve()["pm/y"].full()
+    assert ref.did_solve()
+    np.testing.assert_allclose(y, y_ref, atol=1e-5)  # sqpmethod stops at a dual residual of 1e-6
+
+
+def test_one_real_time_step_whose_duals_nobody_keeps_skips_hpipms_dynamics_multipliers():
+    # they cost 3-7 % of the arm MPC's cycle; kept for a second step's Hessian, a warm start, or when asked
+    opt = point_mass_plan(20, True, True)
+
+    def computed(**setup) -> bool:
+        solver = optas.CasADiSolver(opt).setup("auto", **setup)
+        return solver._options["qpsol_options"]["hpipm"]["comp_dual_sol_eq"]
+
+    assert not computed(real_time_iterations=1)
+    assert computed(real_time_iterations=2) and computed(real_time_iterations=1, warm_start_duals=True)
+    asked = {"qpsol_options": {"hpipm": {"comp_dual_sol_eq": True}}}
+    assert computed(solver_options=asked, real_time_iterations=1)
+
+
 def test_without_real_time_iterations_a_short_trajectory_keeps_its_sqp_rule():
     opt = point_mass_plan(20, True, True)
     assert choose(opt).options["qpsol"] == "qrqp"

@@ -52,8 +52,10 @@ TIGHT: Dict[str, dict] = {
     "proxqp": {"proxqp": {"eps_abs": 1e-9}},
     # HPIPM's residual-based modes never exit on a QP without inequalities (they run to the iteration
     # limit and report it, with the answer right); its "speed_abs" mode stops on the barrier
-    # parameter alone (at its default 1e-8: at 1e-10 it too ran to the limit there)
-    "hpipm": {"hpipm": {"mode": "speed_abs"}},
+    # parameter alone (at its default 1e-8: at 1e-10 it too ran to the limit there). That mode also
+    # skips the multipliers of the dynamics rows (left at zero): an SQP over it then never saw its
+    # dual residual fall and stopped at a tiny step, reported as a failure at the optimum
+    "hpipm": {"hpipm": {"mode": "speed_abs", "comp_dual_sol_eq": True}},
     # alpaqa's default ALM tolerances leave inequalities off by ~2e-6
     "alpaqa": {"alpaqa": {"alm.tolerance": 1e-9, "alm.dual_tolerance": 1e-9}},
 }
@@ -175,6 +177,18 @@ def plugin_options(name: str, user: dict) -> dict:
         inner_defaults = merge_under(merge_under(QUIET.get(inner, {}), TIGHT.get(inner, {})), {"error_on_fail": False})
         options["qpsol_options"] = merge_under(inner_defaults, dict(options.get("qpsol_options", {})))
     return options
+
+
+def without_unused_step_duals(options: dict, user: Mapping[str, Any]) -> dict:
+    """sqpmethod's ``options`` for one real-time step per solve whose multipliers nobody keeps (no
+    ``warm_start_duals``): HPIPM then skips those of the dynamics rows (``comp_dual_sol_eq``, which
+    :data:`TIGHT` sets), 3–7 % of the benchmarks' arm-MPC cycle, unless ``user`` set it."""
+    theirs = (user.get("qpsol_options") or {}).get("hpipm") or {}
+    if options.get("qpsol") != "hpipm" or "comp_dual_sol_eq" in theirs:
+        return options
+    inner = dict(options["qpsol_options"])
+    inner["hpipm"] = dict(inner.get("hpipm") or {}, comp_dual_sol_eq=False)
+    return dict(options, qpsol_options=inner)
 
 
 #: fatrop's options (its C API's ``fatrop_ocp_c_option_type`` knows each: tests/test_solvers.py), the

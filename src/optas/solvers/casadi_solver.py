@@ -21,6 +21,7 @@ from .casadi_options import (
     native_stdout_silenced,
     plugin_options,
     plugin_stats,
+    without_unused_step_duals,
 )
 from .fast_path import _message
 from .staged import StepOrder, StepOrderedCall, reordered_nlp
@@ -188,6 +189,8 @@ class CasADiSolver(Solver):
         self.real_time_iterations = _real_time_steps(real_time_iterations, solver_name, user_options, self.picked)
         if self.real_time_iterations:
             options["max_iter"] = self.real_time_iterations
+            if self.real_time_iterations == 1 and not warm_start_duals:
+                options = without_unused_step_duals(options, user)
         self.solver_name = solver_name
         if rescue is not None and not (rescue in NLP_PLUGINS or _available("nlp", rescue)):
             raise UnknownSolverError(f"rescue={rescue!r} is not an NLP plugin; installed: "
