@@ -13,7 +13,11 @@ pg(t) = p0 + 0.2*[0, sin t, sin(t/2)].  Timed per cycle, the whole cycle a
 user waits for: the two reset calls, solve() and the solution read out as a
 NumPy array.  ``--inputs dm``: the seed and parameters go in as ``optas.DM``,
 as the published experiment writes them (the DMs are made before the clock
-starts).  Uses only the public optas API.
+starts).  Between cycles the loop only keeps q and the target: the errors are
+measured after the loop (a CasADi forward kinematics call between cycles made
+the next cycle 15-20 us slower, and TracIK's harness, fig8_tracik.py, would
+pay its own FK instead: every peer does the same between cycles).  Uses only
+the public optas API.
 
     python benchmarks/cases/fig8_ik.py --solver slsqp --manip 0 --cycles 2000 --json out.json
 """
@@ -83,8 +87,7 @@ def body(args):
     p0 = np.asarray(pos(q)).flatten()
     R0 = np.asarray(rot(q))
 
-    cycle_s, cpu_s, err, ang, solved, iters = [], [], [], [], [], []
-    qs = []
+    cycle_s, cpu_s, solved, iters, qs, targets = [], [], [], [], [], []
     for k in range(1, args.cycles + 1):
         pt = target(p0, k * dt)
         q_in, pt_in = (optas.DM(q), optas.DM(pt)) if args.inputs == "dm" else (q, pt)
@@ -99,11 +102,13 @@ def body(args):
         cycle_s.append(e - s)
         solved.append(bool(solver.did_solve()))
         iters.append(C.iterations(solver))
+        qs.append(q)
+        targets.append(pt)
+    err, ang = [], []
+    for q, pt in zip(qs, targets):
         err.append(float(np.linalg.norm(np.asarray(pos(q)).flatten() - pt)))
         Rd = R0.T @ np.asarray(rot(q))
         ang.append(float(math.acos(max(-1.0, min(1.0, (np.trace(Rd) - 1.0) / 2.0)))))
-        if args.save_q:
-            qs.append(q.flatten().tolist())
     out = {
         "solver_desc": desc,
         "problem_type": type(opt).__name__,
@@ -118,7 +123,7 @@ def body(args):
         "p0": p0.tolist(),
     }
     if args.save_q:
-        out["q"] = qs
+        out["q"] = [q.flatten().tolist() for q in qs]
     return out
 
 

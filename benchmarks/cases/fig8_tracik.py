@@ -83,7 +83,7 @@ def body(args):
 
     qw, qx, qy, qz = quaternion_from_matrix(R0)
     handle = ik._ik_solver
-    cycle_s, cpu_s, err, ang, solved = [], [], [], [], []
+    cycle_s, cpu_s, solved, qs, targets = [], [], [], [], []
     for k in range(1, args.cycles + 1):
         t = k * dt
         pt = p0 + 0.2 * np.array([0.0, math.sin(t), math.sin(0.5 * t)])
@@ -97,6 +97,10 @@ def body(args):
         cpu_s.append(time.process_time() - c)
         cycle_s.append(e - s)
         solved.append(bool(found))
+        qs.append(q)
+        targets.append(pt)
+    err, ang = [], []
+    for q, pt in zip(qs, targets):  # measured after the loop, as fig8_ik.py does
         p, R = ik.fk(q)
         err.append(float(np.linalg.norm(p - pt)))
         ang.append(float(math.acos(max(-1.0, min(1.0, (np.trace(R0.T @ R) - 1.0) / 2.0)))))
