@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import tempfile
@@ -32,6 +33,37 @@ import casadi as cs
 
 DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
 NATIVE_FLAG = "-march=native"
+#: names :func:`inline_math_helpers` in every library's cache key (a change to it must get a new name)
+GENERATED_SOURCE_PATCH = "optas-inline-math-2"
+
+#: CasADi's generated scalar helpers, which generated expressions and solver loops call for every
+#: entry: ``(name, its arguments, exact body)``. fmax and fmin keep C99's NaN rule (a NaN argument
+#: gives the other one) without libm's call. ``casadi_sq`` stays a call: inlined, its product fused
+#: with the next addition (FMA, under -march=native) and rounded once instead of twice, and real-time
+#: steps over HPIPM from a zero seed then drifted 1e-2 from the interpreted plugin's within 15 steps.
+_MATH_HELPERS = (
+    ("fabs", "casadi_real x", "return fabs(x);"),
+    ("fmax", "casadi_real x, casadi_real y", "return (x > y || y != y) ? x : y;"),
+    ("fmin", "casadi_real x, casadi_real y", "return (x < y || y != y) ? x : y;"),
+)
+
+
+def inline_math_helpers(source: str) -> str:
+    """``source`` (CasADi-generated C) with its scalar helpers ``casadi_fabs``, ``casadi_fmax`` and
+    ``casadi_fmin`` defined ``static`` and always inlined.
+
+    CasADi defines them with external linkage, so in a shared library every call stays a call
+    (and fmax a second one, into libm), even at -O2: gcc may not inline a function another library
+    could interpose. Generated expressions call them for every entry; on the arm MPC's real-time
+    loop the calls took 7 % of the cycle, with the same answers. A helper not defined as CasADi
+    writes it stays as it is.
+    """
+    for name, args, body in _MATH_HELPERS:
+        # CasADi's definition: its closing brace starts a line
+        definition = re.compile(rf"^casadi_real casadi_{name}\({args}\) \{{\n.*?^\}}\n", re.M | re.S)
+        source = definition.sub(f"static inline __attribute__((always_inline)) casadi_real casadi_{name}({args}) "
+                                f"{{ {body} }}\n", source, count=1)
+    return source
 
 
 def cache_dir() -> Path:
@@ -114,6 +146,7 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: S
     h.update(cs.__version__.encode())
     h.update(" ".join(flags).encode())
     h.update(machine_id(flags).encode())
+    h.update(GENERATED_SOURCE_PATCH.encode())
     return h.hexdigest()[:20]
 
 
@@ -149,9 +182,9 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
                 cg.generate()
         finally:
             os.chdir(cwd)
-        if patch is not None:
-            path = Path(tmp) / source
-            path.write_text(patch(path.read_text()))
+        path = Path(tmp) / source
+        text = inline_math_helpers(path.read_text())
+        path.write_text(patch(text) if patch is not None else text)
         partial = Path(tmp) / f"{stem}_{key}.so"
         cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), *libraries, "-lm"]
         result = subprocess.run(cmd, capture_output=True, text=True)
