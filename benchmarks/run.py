@@ -473,8 +473,13 @@ def targets_rows() -> list[list[str]]:
             r, r_dm = paired["ratio_to_tracik"]["ours"], paired["ratio_to_tracik"]["ours_dm"]
             add(f"fig-8 manip{manip}, paired: whole cycle <= 1x TracIK's direct call (median)", f"{r:.2f}x", r <= 1.0)
             extra = 1e6 * paired["dm_extra_s"]
-            add(f"fig-8 manip{manip}, paired: optas.DM inputs cost <= 10 us more than NumPy (median)",
-                f"{extra:+.1f} us", extra <= 10.0)
+            if "dm_extra_per_block_s" in paired:  # the median of the per-round differences (drift cancels)
+                per_block = 1e6 * paired["dm_extra_per_block_s"]
+                add(f"fig-8 manip{manip}, paired: optas.DM inputs cost <= 10 us more than NumPy (median per round)",
+                    f"{per_block:+.1f} us ({extra:+.1f} of all cycles)", per_block <= 10.0)
+            else:
+                add(f"fig-8 manip{manip}, paired: optas.DM inputs cost <= 10 us more than NumPy (median)",
+                    f"{extra:+.1f} us", extra <= 10.0)
             add(f"(ref) fig-8 manip{manip}, paired: optas.DM inputs against TracIK (median)", f"{r_dm:.2f}x", None)
         # the same targets from separate processes, minutes apart: this host's speed drifts by up to 2x
         # within seconds (benchmarks/README.md), so these are printed for reference only

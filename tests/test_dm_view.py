@@ -1,5 +1,7 @@
 """Result DMs built by direct copy (``optas.solvers._dm``) equal the ones CasADi's constructor builds."""
 
+import ctypes
+
 import casadi as cs
 import numpy as np
 import pytest
@@ -117,15 +119,28 @@ def _two_label_solver():
 
 
 def test_dm_inputs_are_copied_by_one_native_call_here():
-    # with a C compiler (as on this machine) the copy must be native, or every DM input costs more
-    assert _dm.native_dm_copy() is not None
+    # with a C compiler and Python's headers (as on this machine) the copy must be an extension
+    # function, or every DM input costs more (a ctypes call about 1 µs, the extension's 0.1 µs)
+    copy = _dm.native_dm_copy()
+    assert copy is not None and type(copy).__name__ == "builtin_function_or_method", copy
+    dm, out = optas.DM(np.arange(6.0).reshape(3, 2)), np.zeros(6)
+    assert copy(int(dm.this), out.ctypes.data, 3, 2) == 0
+    np.testing.assert_array_equal(out, [0.0, 2.0, 4.0, 1.0, 3.0, 5.0])  # column-major, as CasADi stores it
+    assert copy(int(dm.this), out.ctypes.data, 2, 3) != 0  # another shape: not copied
+    with pytest.raises(TypeError):
+        copy(int(dm.this), out.ctypes.data, 3)
 
 
-@pytest.mark.parametrize("path", ["native", "ctypes", "numpy"])
+@pytest.mark.parametrize("path", ["extension", "ctypes call", "ctypes reads", "numpy"])
 def test_dm_seeds_and_parameters_are_written_as_their_arrays_are(path, monkeypatch):
     import optas.solvers.base
 
-    if path != "native":  # no compiler: ctypes reads and a memmove
+    if path == "ctypes call":  # no Python headers: the same C function through ctypes
+        monkeypatch.setattr(_dm, "_extension_copy", lambda offsets: None)
+        copy = _dm.native_dm_copy.__wrapped__()
+        assert isinstance(copy, ctypes._CFuncPtr), copy
+        monkeypatch.setattr(optas.solvers.base, "native_dm_copy", lambda: copy)
+    if path in ("ctypes reads", "numpy"):  # no compiler: ctypes reads and a memmove
         monkeypatch.setattr(optas.solvers.base, "native_dm_copy", lambda: None)
     if path == "numpy":  # the layout probe failed: every DM goes through its NumPy conversion
         monkeypatch.setattr(_dm, "fast_path_works", lambda: False)

@@ -109,6 +109,8 @@ def body(args):
         "ratio_to_tracik": {k: med[k] / med["tracik"] for k in ("ours", "ours_dm")},
         "ratio_to_tracik_per_block": per_block,
         "dm_extra_s": med["ours_dm"] - med["ours"],
+        # each DM block runs beside a NumPy block of the same round: their difference leaves out the drift
+        "dm_extra_per_block_s": float(np.median(np.array(blocks["ours_dm"]) - np.array(blocks["ours"]))),
     }
 
 

@@ -217,19 +217,23 @@ def compile_function(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, verbo
     return f if library is None else cs.external(f.name(), str(library))
 
 
-def compiled_c_source(stem: str, source: str) -> Optional[Path]:
-    """C ``source`` of optas's own (no CasADi function) compiled into a cached library: its path, or
-    ``None`` without a C compiler (quietly: the caller has another way) or when the compile failed."""
+def compiled_c_source(stem: str, source: str, flags: Sequence[str] = ()) -> Optional[Path]:
+    """C ``source`` of optas's own (no CasADi function) compiled into a cached library, with ``flags``
+    besides the default ones: its path, or ``None`` without a C compiler (quietly: the caller has
+    another way) or when the compile failed (quietly too)."""
     if find_compiler() is None:
         return None
+    all_flags = (*DEFAULT_FLAGS, *flags)
     h = hashlib.sha256(source.encode())
-    h.update(" ".join(DEFAULT_FLAGS).encode())
-    h.update(machine_id(DEFAULT_FLAGS).encode())
+    h.update(" ".join(all_flags).encode())
+    h.update(machine_id(all_flags).encode())
 
     def write(filename: str) -> None:
         Path(filename).write_text(source)
 
-    return _build_library([], h.hexdigest()[:20], stem, DEFAULT_FLAGS, False, write_source=write)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "compiling ... failed": the caller falls back
+        return _build_library([], h.hexdigest()[:20], stem, all_flags, False, write_source=write)
 
 
 def _daqp_build_needs() -> Optional[Tuple[Tuple[str, ...], Tuple[str, ...]]]:

@@ -212,10 +212,9 @@ def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
 
 #: copies a dense DM's nonzeros into a buffer in one call (the DM's layout as :func:`fast_path_works`
 #: checked it); 0 when the DM is dense of shape m × n, or a vector of m·n entries for a vector slot
-_COPY_SOURCE = """
-#include <stdint.h>
-#include <string.h>
-int optas_copy_dense_dm(const char* dm, double* destination, int64_t m, int64_t n) {
+#: the copy's body: ``dm`` a ``casadi::Matrix<double>*``, the layout offsets checked by :func:`fast_path_works`
+_COPY_BODY = """
+static int optas_copy_dense_dm(const char* dm, double* destination, int64_t m, int64_t n) {
   const char* node = *(const char* const*) (dm + %(node)d);
   const double* begin = *(const double* const*) (dm + %(begin)d);
   const double* end = *(const double* const*) (dm + %(end)d);
@@ -229,25 +228,98 @@ int optas_copy_dense_dm(const char* dm, double* destination, int64_t m, int64_t 
 }
 """
 
+#: the copy as a plain C function, called through ctypes (about 1 µs a call)
+_COPY_SOURCE = """
+#include <stdint.h>
+#include <string.h>
+""" + _COPY_BODY + """
+int optas_copy_dense_dm_c(const char* dm, double* destination, int64_t m, int64_t n) {
+  return optas_copy_dense_dm(dm, destination, m, n);
+}
+"""
+
+#: the copy as a CPython extension function ``copy(dm_address, destination_address, m, n)`` (about
+#: 0.1 µs a call: ctypes converts its arguments through libffi on every call)
+_EXTENSION_SOURCE = """
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+""" + _COPY_BODY + """
+static PyObject* copy(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  if (nargs != 4) {
+    PyErr_SetString(PyExc_TypeError, "copy(dm_address, destination_address, m, n)");
+    return NULL;
+  }
+  const char* dm = (const char*) PyLong_AsVoidPtr(args[0]);
+  double* destination = (double*) PyLong_AsVoidPtr(args[1]);
+  long long m = PyLong_AsLongLong(args[2]), n = PyLong_AsLongLong(args[3]);
+  if (PyErr_Occurred()) return NULL;
+  return PyLong_FromLong(optas_copy_dense_dm(dm, destination, m, n));
+}
+static PyMethodDef methods[] = {
+  {"copy", (PyCFunction) (void (*)(void)) copy, METH_FASTCALL, "copy a dense DM's values"},
+  {NULL, NULL, 0, NULL},
+};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "%(module)s", NULL, -1, methods};
+PyMODINIT_FUNC PyInit_%(module)s(void) { return PyModule_Create(&module); }
+"""
+_EXTENSION = "optas_dm_copy_ext"
+
 
 @functools.cache
 def native_dm_copy() -> Optional[Callable[[int, int, int, int], int]]:
     """``copy(dm_address, destination_address, m, n) → 0`` when it copied a dense ``DM``'s values into
-    the destination (see :data:`_COPY_SOURCE`); ``None`` where the layout check failed or no C
+    the destination (see :data:`_COPY_BODY`); ``None`` where the layout check failed or no C
     compiler is found (:func:`dense_head` and a memmove then do it). One native call instead of
-    three ctypes reads and a memmove: on the fig-8 cycle with three DM inputs, 2 µs less per cycle."""
+    three ctypes reads and a memmove: on the fig-8 cycle with three DM inputs, 2 µs less per cycle.
+    A CPython extension where Python's headers are installed (:func:`_extension_copy`), else a
+    ctypes call."""
     if _WORD != 8 or not fast_path_works():
         return None
+    offsets = {"node": _NODE, "begin": _BEGIN, "end": _END, "pattern": _PATTERN}
+    extension = _extension_copy(offsets)
+    if extension is not None:
+        return extension
     from ..codegen import compiled_c_source
 
-    library = compiled_c_source("optas_dm_copy", _COPY_SOURCE % {"node": _NODE, "begin": _BEGIN, "end": _END,
-                                                                 "pattern": _PATTERN})
+    library = compiled_c_source("optas_dm_copy", _COPY_SOURCE % offsets)
     if library is None:
         return None
-    copy = ctypes.CDLL(str(library)).optas_copy_dense_dm
+    copy = ctypes.CDLL(str(library)).optas_copy_dense_dm_c
     copy.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
     copy.restype = ctypes.c_int
     return cast(Callable[[int, int, int, int], int], copy)
+
+
+def _extension_copy(offsets: Dict[str, int]) -> Optional[Callable[[int, int, int, int], int]]:
+    """The copy as a compiled CPython extension, ``None`` without Python's headers (``Python.h``), a C
+    compiler, or when it does not build or load."""
+    import importlib.machinery
+    import importlib.util
+    import sysconfig
+    from pathlib import Path
+
+    from ..codegen import compiled_c_source
+
+    include = sysconfig.get_paths().get("include")
+    if not include or not (Path(include) / "Python.h").exists():
+        return None
+    library = compiled_c_source(_EXTENSION, _EXTENSION_SOURCE % dict(offsets, module=_EXTENSION),
+                                flags=(f"-I{include}",))
+    if library is None:
+        return None
+    try:
+        loader = importlib.machinery.ExtensionFileLoader(_EXTENSION, str(library))
+        spec = importlib.util.spec_from_file_location(_EXTENSION, str(library), loader=loader)
+        if spec is None:
+            return None
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except (ImportError, OSError):
+        return None
+    copy: Callable[[int, int, int, int], int] = module.copy
+    return copy
 
 
 @functools.lru_cache(maxsize=64)

@@ -173,8 +173,9 @@ class Solver(abc.ABC):
 
     def _write_dm(self, target: np.ndarray, slot: Slot, value: cs.DM) -> bool:
         """Copy a dense ``DM`` of the slot's shape (or a vector of its size, for a vector slot) straight
-        from its memory into ``target``: about 1 µs per ``DM`` (one native call, :func:`native_dm_copy`;
-        1.5 µs through ctypes reads), against ~8 µs through a NumPy array. False (nothing written) when
+        from its memory into ``target``: one native call (:func:`native_dm_copy`: a CPython extension
+        function, 0.1 µs; a ctypes call, 1 µs; 1.5 µs through ctypes reads), against ~8 µs through a
+        NumPy array. False (nothing written) when
         it is not such a ``DM``: the caller then converts it, and refuses a wrong shape in words."""
         if target is self._p:
             base = self._p_address
