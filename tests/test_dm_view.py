@@ -12,13 +12,23 @@ from optas.solvers import _dm
 from optas.solvers._dm import DMView
 
 
+@pytest.fixture(params=["extension", "ctypes"])
+def native(request, monkeypatch):
+    """Each DMView and conversion path: the compiled extension's functions, or ctypes without it."""
+    if request.param == "ctypes":
+        monkeypatch.setattr(_dm, "native_extension", lambda: None)
+    else:
+        assert _dm.native_extension() is not None  # Python's headers and a compiler, as on this machine
+    return request.param
+
+
 def test_layout_probe_passes_here():
     # On this machine's CasADi the direct copy must be in use, or the control loop silently loses its speed.
     assert _dm.fast_path_works()
 
 
 @pytest.mark.parametrize("fast", [True, False])
-def test_views_copy_the_current_values_into_new_objects(fast, monkeypatch):
+def test_views_copy_the_current_values_into_new_objects(native, fast, monkeypatch):
     if not fast:
         monkeypatch.setattr(_dm, "fast_path_works", lambda: False)
     source = np.arange(12.0)
@@ -44,7 +54,7 @@ def test_view_rejects_a_buffer_it_cannot_read_by_address():
         DMView(cs.Sparsity.dense(3, 1), np.zeros(4), np.array([0, 1]))
 
 
-def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
+def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones(native):
     import casadi as cs
     import numpy as np
 
@@ -64,7 +74,7 @@ def test_dense_values_reads_a_dm_like_full_and_falls_back_for_sparse_ones():
     assert dense_values(cs.DM(2, 2)) is None
 
 
-def test_remembered_shapes_stay_right_when_patterns_come_and_go():
+def test_remembered_shapes_stay_right_when_patterns_come_and_go(native):
     """The shape of a sparsity is remembered by its node's address; the node is kept alive, so a
     freed pattern's memory never answers for another one, and past the memo's size shapes are read."""
     rng = np.random.default_rng(1)
@@ -80,7 +90,7 @@ def test_remembered_shapes_stay_right_when_patterns_come_and_go():
     assert _dm.dense_head(cs.DM(rng.standard_normal((3, 2))).T)[:2] == (2, 3)
 
 
-def test_solve_results_convert_to_numpy_from_their_own_memory():
+def test_solve_results_convert_to_numpy_from_their_own_memory(native):
     import pickle
 
     import casadi as cs
@@ -136,7 +146,7 @@ def test_dm_seeds_and_parameters_are_written_as_their_arrays_are(path, monkeypat
     import optas.solvers.base
 
     if path == "ctypes call":  # no Python headers: the same C function through ctypes
-        monkeypatch.setattr(_dm, "_extension_copy", lambda offsets: None)
+        monkeypatch.setattr(_dm, "native_extension", lambda: None)
         copy = _dm.native_dm_copy.__wrapped__()
         assert isinstance(copy, ctypes._CFuncPtr), copy
         monkeypatch.setattr(optas.solvers.base, "native_dm_copy", lambda: copy)
@@ -176,7 +186,7 @@ def test_a_dm_of_the_wrong_shape_or_with_nan_is_refused_in_words():
     assert solver._p[-1] == np.inf
 
 
-def test_a_result_the_caller_keeps_never_changes_and_a_dropped_one_may_carry_the_next():
+def test_a_result_the_caller_keeps_never_changes_and_a_dropped_one_may_carry_the_next(native):
     # a DM nobody but the view holds is written again in place (making one costs ~6 µs through SWIG);
     # one the caller still holds, in a kept dict, a list or a name, is never touched
     source = np.arange(6.0)
@@ -196,7 +206,7 @@ def test_a_result_the_caller_keeps_never_changes_and_a_dropped_one_may_carry_the
 
 
 
-def test_a_dropped_result_is_written_again_instead_of_a_new_one(monkeypatch):
+def test_a_dropped_result_is_written_again_instead_of_a_new_one(native, monkeypatch):
     made = []
     new_dm = _dm._new_dm
     monkeypatch.setattr(_dm, "_new_dm", lambda sp: made.append(1) or new_dm(sp))
@@ -216,7 +226,7 @@ def test_a_dropped_result_is_written_again_instead_of_a_new_one(monkeypatch):
     assert again.shape == (3, 1) and np.all(np.asarray(again) == 42.0) and len(made) == 3
 
 
-def test_solve_results_kept_across_solves_keep_their_values():
+def test_solve_results_kept_across_solves_keep_their_values(native):
     b = optas.OptimizationBuilder(T=1)
     x = b.add_decision_variables("x", 2)
     t = b.add_parameter("t", 2)

@@ -140,7 +140,10 @@ class DMView:
             self._address = self._gathered.ctypes.data
             self._values = self._gathered
         self._fast = fast_path_works()
+        extension = native_extension() if self._fast else None
+        self._refresh = extension.refresh if extension is not None else None
         self._last: Optional[cs.DM] = None
+        self._last_address = 0  # the C++ object of _last
         self._head: Any = None  # its sparsity node and the begin and end of its nonzeros, read in place
         self._last_head: List[int] = []  # ... as they were when it was made
 
@@ -152,10 +155,18 @@ class DMView:
         dm = self._last
         # 3: this attribute, the name dm and getrefcount's own argument, so no one else can see the
         # values change; and the same pattern and buffer as made (whoever dropped it may have resized it)
-        if dm is None or sys.getrefcount(dm) > 3 or self._head[:] != self._last_head:
-            dm = self._last = _new_dm(self.sparsity)
-            self._head = _HEAD.from_address(int(dm.this) + _NODE)  # valid while this view holds dm
-            self._last_head = self._head[:]
+        if dm is not None and sys.getrefcount(dm) <= 3:
+            if self._refresh is not None:
+                if not self._refresh(self._last_address, self._last_head[0], self._last_head[1], self._address,
+                                     self._nbytes):
+                    return dm
+            elif self._head[:] == self._last_head:
+                ctypes.memmove(self._last_head[1], self._address, self._nbytes)
+                return dm
+        dm = self._last = _new_dm(self.sparsity)
+        self._last_address = int(dm.this)
+        self._head = _HEAD.from_address(self._last_address + _NODE)  # valid while this view holds dm
+        self._last_head = self._head[:]
         ctypes.memmove(self._last_head[1], self._address, self._nbytes)
         return dm
 
@@ -170,6 +181,14 @@ def dense_values(dm: cs.DM) -> Optional[np.ndarray]:
     from the ``DM``'s memory, which a control loop that passes DM seeds and parameters pays for
     every one.
     """
+    extension = native_extension()
+    if extension is not None and fast_path_works():
+        read = extension.read_dense(int(dm.this))
+        if read is None:
+            return None
+        m, n, values = read
+        dense: np.ndarray = np.frombuffer(values).reshape((n, m)).T  # column-major; writable (a bytearray)
+        return dense
     head = dense_head(dm)
     if head is None:
         return None
@@ -257,14 +276,56 @@ static PyObject* copy(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   if (PyErr_Occurred()) return NULL;
   return PyLong_FromLong(optas_copy_dense_dm(dm, destination, m, n));
 }
+static PyObject* refresh(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  /* refresh(dm_address, node, begin, source_address, nbytes): the source's bytes into the DM's
+     nonzeros when the DM still has that pattern node and that buffer (0), else nothing (1) */
+  if (nargs != 5) {
+    PyErr_SetString(PyExc_TypeError, "refresh(dm_address, node, begin, source_address, nbytes)");
+    return NULL;
+  }
+  const char* dm = (const char*) PyLong_AsVoidPtr(args[0]);
+  const char* node = (const char*) PyLong_AsVoidPtr(args[1]);
+  char* begin = (char*) PyLong_AsVoidPtr(args[2]);
+  const char* source = (const char*) PyLong_AsVoidPtr(args[3]);
+  Py_ssize_t nbytes = PyLong_AsSsize_t(args[4]);
+  if (PyErr_Occurred()) return NULL;
+  const char* now_node = *(const char* const*) (dm + %(node)d);
+  char* now_begin = *(char* const*) (dm + %(begin)d);
+  const char* now_end = *(const char* const*) (dm + %(end)d);
+  if (now_node != node || now_begin != begin || now_end - now_begin != nbytes) return PyLong_FromLong(1);
+  if (nbytes) memcpy(begin, source, (size_t) nbytes);
+  return PyLong_FromLong(0);
+}
+static PyObject* read_dense(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  /* read_dense(dm_address) -> (m, n, bytearray of its m*n values, column-major), or None when the
+     DM is sparse */
+  if (nargs != 1) {
+    PyErr_SetString(PyExc_TypeError, "read_dense(dm_address)");
+    return NULL;
+  }
+  const char* dm = (const char*) PyLong_AsVoidPtr(args[0]);
+  if (PyErr_Occurred()) return NULL;
+  const char* node = *(const char* const*) (dm + %(node)d);
+  const char* begin = *(const char* const*) (dm + %(begin)d);
+  const char* end = *(const char* const*) (dm + %(end)d);
+  const int64_t* pattern = *(const int64_t* const*) (node + %(pattern)d);
+  int64_t m = pattern[0], n = pattern[1];
+  if (end - begin != 8 * m * n) Py_RETURN_NONE;
+  PyObject* values = PyByteArray_FromStringAndSize(begin, (Py_ssize_t) (end - begin));
+  if (values == NULL) return NULL;
+  return Py_BuildValue("(LLN)", (long long) m, (long long) n, values);
+}
 static PyMethodDef methods[] = {
   {"copy", (PyCFunction) (void (*)(void)) copy, METH_FASTCALL, "copy a dense DM's values"},
+  {"refresh", (PyCFunction) (void (*)(void)) refresh, METH_FASTCALL, "write a DM's values again"},
+  {"read_dense", (PyCFunction) (void (*)(void)) read_dense, METH_FASTCALL, "a dense DM's shape and values"},
   {NULL, NULL, 0, NULL},
 };
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "%(module)s", NULL, -1, methods};
 PyMODINIT_FUNC PyInit_%(module)s(void) { return PyModule_Create(&module); }
 """
 _EXTENSION = "optas_dm_copy_ext"
+_OFFSETS = {"node": _NODE, "begin": _BEGIN, "end": _END, "pattern": _PATTERN}
 
 
 @functools.cache
@@ -277,24 +338,32 @@ def native_dm_copy() -> Optional[Callable[[int, int, int, int], int]]:
     ctypes call."""
     if _WORD != 8 or not fast_path_works():
         return None
-    offsets = {"node": _NODE, "begin": _BEGIN, "end": _END, "pattern": _PATTERN}
-    extension = _extension_copy(offsets)
+    extension = native_extension()
     if extension is not None:
-        return extension
+        copy: Callable[[int, int, int, int], int] = extension.copy
+        return copy
     from ..codegen import compiled_c_source
 
-    library = compiled_c_source("optas_dm_copy", _COPY_SOURCE % offsets)
+    library = compiled_c_source("optas_dm_copy", _COPY_SOURCE % _OFFSETS)
     if library is None:
         return None
-    copy = ctypes.CDLL(str(library)).optas_copy_dense_dm_c
-    copy.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
-    copy.restype = ctypes.c_int
-    return cast(Callable[[int, int, int, int], int], copy)
+    function = ctypes.CDLL(str(library)).optas_copy_dense_dm_c
+    function.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
+    function.restype = ctypes.c_int
+    return cast(Callable[[int, int, int, int], int], function)
 
 
-def _extension_copy(offsets: Dict[str, int]) -> Optional[Callable[[int, int, int, int], int]]:
-    """The copy as a compiled CPython extension, ``None`` without Python's headers (``Python.h``), a C
-    compiler, or when it does not build or load."""
+@functools.cache
+def native_extension() -> Any:
+    """The module of :data:`_EXTENSION_SOURCE` (``copy``, ``refresh``, ``read_dense``): compiled once
+    and cached; ``None`` where the layout check failed, without Python's headers (``Python.h``) or a C
+    compiler, or when it does not build or load (the ctypes paths then do its work)."""
+    if _WORD != 8 or not fast_path_works():
+        return None
+    return _load_extension(_OFFSETS)
+
+
+def _load_extension(offsets: Dict[str, int]) -> Any:
     import importlib.machinery
     import importlib.util
     import sysconfig
@@ -318,8 +387,7 @@ def _extension_copy(offsets: Dict[str, int]) -> Optional[Callable[[int, int, int
         loader.exec_module(module)
     except (ImportError, OSError):
         return None
-    copy: Callable[[int, int, int, int], int] = module.copy
-    return copy
+    return module
 
 
 @functools.lru_cache(maxsize=64)
