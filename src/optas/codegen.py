@@ -55,7 +55,7 @@ def inline_math_helpers(source: str) -> str:
     CasADi defines them with external linkage, so in a shared library every call stays a call
     (and fmax a second one, into libm), even at -O2: gcc may not inline a function another library
     could interpose. Generated expressions call them for every entry; on the arm MPC's real-time
-    loop the calls took 7 % of the cycle, with the same answers. A helper not defined as CasADi
+    loop the calls took 6 % of the cycle, with the same answers. A helper not defined as CasADi
     writes it stays as it is.
     """
     for name, args, body in _MATH_HELPERS:

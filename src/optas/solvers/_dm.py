@@ -12,6 +12,12 @@ checks the layout once per process: it reads a ``DM`` built the normal way,
 then writes into a fresh one only after finding its buffer where and as long
 as expected. If anything differs (another CasADi or compiler), every ``DM`` is
 built with the ordinary constructor instead. The values are the same either way.
+
+The copies themselves are functions of a small CPython extension module
+(:func:`native_extension`, compiled once and cached), where Python's headers
+are installed: a ctypes call converts its arguments through libffi every time,
+about 1 µs warm and several µs in a control loop whose other work leaves that
+path cold. Without the headers or a compiler, ctypes does the same work.
 """
 
 from __future__ import annotations
@@ -229,9 +235,9 @@ def dense_head(dm: cs.DM) -> Optional[Tuple[int, int, int]]:
     return (m, n, begin) if end - begin == 8 * m * n else None
 
 
-#: copies a dense DM's nonzeros into a buffer in one call (the DM's layout as :func:`fast_path_works`
-#: checked it); 0 when the DM is dense of shape m × n, or a vector of m·n entries for a vector slot
-#: the copy's body: ``dm`` a ``casadi::Matrix<double>*``, the layout offsets checked by :func:`fast_path_works`
+#: copies a dense DM's nonzeros into a buffer in one call (``dm`` a ``casadi::Matrix<double>*``, its
+#: layout as :func:`fast_path_works` checked it); 0 when the DM is dense of shape m × n, or a vector of
+#: m·n entries for a vector slot
 _COPY_BODY = """
 static int optas_copy_dense_dm(const char* dm, double* destination, int64_t m, int64_t n) {
   const char* node = *(const char* const*) (dm + %(node)d);
@@ -334,8 +340,8 @@ def native_dm_copy() -> Optional[Callable[[int, int, int, int], int]]:
     the destination (see :data:`_COPY_BODY`); ``None`` where the layout check failed or no C
     compiler is found (:func:`dense_head` and a memmove then do it). One native call instead of
     three ctypes reads and a memmove: on the fig-8 cycle with three DM inputs, 2 µs less per cycle.
-    A CPython extension where Python's headers are installed (:func:`_extension_copy`), else a
-    ctypes call."""
+    A CPython extension function where Python's headers are installed (:func:`native_extension`),
+    else a ctypes call."""
     if _WORD != 8 or not fast_path_works():
         return None
     extension = native_extension()
@@ -364,6 +370,8 @@ def native_extension() -> Any:
 
 
 def _load_extension(offsets: Dict[str, int]) -> Any:
+    """:data:`_EXTENSION_SOURCE` for the DM layout ``offsets`` built against this Python's headers and
+    imported from the cache (``None`` when that fails: the callers fall back)."""
     import importlib.machinery
     import importlib.util
     import sysconfig
