@@ -464,6 +464,29 @@ def test_hpipm_says_in_words_why_it_stopped():
     assert solver.status.status == "maximum iterations (backend: maximum iterations reached (1))", solver.status
 
 
+def test_hpipm_with_optas_defaults_gives_the_multipliers_of_the_dynamics_rows():
+    # HPIPM's "speed_abs" mode (optas's default) leaves them at zero unless asked: 0 instead of 0.875
+    # and -0.25 on this QP; qrqp's active set gives the reference
+    import casadi as cs
+
+    from optas.solvers.casadi_options import plugin_options
+
+    # steps x0 u0 | x1 u1 | x2 u2: x0 = 1 (bounds), x[k+1] = x[k] + u[k], x2 + u2 <= 0.5
+    H = cs.sparsify(cs.DM.eye(6) * 2)
+    g = cs.DM([0, 0, 0, 0, -2.0, 0])
+    A = cs.sparsify(cs.DM([[1, 1, -1, 0, 0, 0], [0, 0, 1, 1, -1, 0], [0, 0, 0, 0, 1, 1]]))
+    data = dict(h=H, g=g, a=A, lba=[0, 0, -10], uba=[0, 0, 0.5], lbx=[1, -10, -10, -10, -10, -10],
+                ubx=[1, 10, 10, 10, 10, 10])
+    stages = {"N": 3, "nx": [1, 1, 1, 0], "nu": [1, 1, 1, 0], "ng": [0, 0, 1, 0]}
+    answers = {}
+    for name, given in (("qrqp", {}), ("hpipm", stages)):
+        qp = cs.conic("q", name, {"h": H.sparsity(), "a": A.sparsity()}, plugin_options(name, given))
+        answers[name] = qp(**data)
+    np.testing.assert_allclose(answers["qrqp"]["lam_a"].full().ravel(), [0.875, -0.25, 0.375], atol=1e-9)
+    np.testing.assert_allclose(answers["hpipm"]["x"].full(), answers["qrqp"]["x"].full(), atol=1e-7)
+    np.testing.assert_allclose(answers["hpipm"]["lam_a"].full(), answers["qrqp"]["lam_a"].full(), atol=1e-6)
+
+
 @pytest.mark.parametrize("fast", [False, True])
 def test_hpipm_solves_a_qp_without_stages_as_one_stage(fast):
     # CasADi's HPIPM interface finds no stages by itself: it answered NaN, and crashed the process on
