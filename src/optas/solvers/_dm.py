@@ -25,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import sys
+from types import ModuleType
 from typing import Any, Callable, Dict, List, Optional, Tuple, cast
 
 import casadi as cs
@@ -360,7 +361,7 @@ def native_dm_copy() -> Optional[Callable[[int, int, int, int], int]]:
 
 
 @functools.cache
-def native_extension() -> Any:
+def native_extension() -> Optional[ModuleType]:
     """The module of :data:`_EXTENSION_SOURCE` (``copy``, ``refresh``, ``read_dense``): compiled once
     and cached; ``None`` where the layout check failed, without Python's headers (``Python.h``) or a C
     compiler, or when it does not build or load (the ctypes paths then do its work)."""
@@ -369,7 +370,7 @@ def native_extension() -> Any:
     return _load_extension(_OFFSETS)
 
 
-def _load_extension(offsets: Dict[str, int]) -> Any:
+def _load_extension(offsets: Dict[str, int]) -> Optional[ModuleType]:
     """:data:`_EXTENSION_SOURCE` for the DM layout ``offsets`` built against this Python's headers and
     imported from the cache (``None`` when that fails: the callers fall back)."""
     import importlib.machinery
