@@ -461,7 +461,10 @@ def test_hpipm_says_in_words_why_it_stopped():
     solver = optas.CasADiSolver(case.build()).setup("hpipm", {"hpipm": {"iter_max": 1}})
     _solve(case, solver)
     assert not solver.did_solve()
-    assert solver.status.status == "maximum iterations (backend: maximum iterations reached (1))", solver.status
+    status = solver.status.status
+    assert status.startswith("maximum iterations (backend: maximum iterations reached (1))"), solver.status
+    # and which row the returned point breaks, in words
+    assert "worst at the returned point: constraint sum[0]" in solver.status.status
 
 
 def test_hpipm_with_optas_defaults_gives_the_multipliers_of_the_dynamics_rows():

@@ -76,6 +76,7 @@ class OptimizationBuilder:
         self._cost_xs: Dict[str, List[cs.SX]] = {}
         self._cost_is_quadratic: Dict[str, bool] = {}  # filled lazily by is_cost_quadratic
         self._constraints: Dict[str, Constraint] = {}
+        self._selected_rows: list = []  # rows over slots filled at solve time (optas.selected_rows)
         # element hash of each of this builder's symbols -> ("x" | "p", index in the stacked vector)
         self._symbols: Dict[int, Tuple[str, int]] = {}
         self._nx = 0
@@ -614,6 +615,103 @@ class OptimizationBuilder:
         with self._made_by("sphere_collision_avoidance_constraints"):
             self.add_geq_inequality_constraint(label, cs.vertcat(*rows))
 
+    def add_collision_avoidance(self, name: str, obstacles: Sequence = (), margin=0.0, self_collision: bool = True,
+                                links: Optional[Sequence[str]] = None, geometry=None) -> List[str]:
+        """Keep robot ``name``'s whole geometry at least ``margin`` (m) from every obstacle, and from
+        itself, at every time step of its states.
+
+        The links are the URDF's ``<collision>`` geometry as fitted balls
+        (:class:`optas.collision.RobotGeometry`: never more clearance than the real geometry has), in
+        the robot's root frame. One constraint block per (link, obstacle) and per checked pair of
+        links, labelled ``"<name>_collision/<link>/<obstacle>"`` and
+        ``"<name>_self_collision/<link>/<link>"``, one row per time step; a failed solve names the
+        link, the obstacle and the step.
+
+        Args:
+            name: the robot model.
+            obstacles: :mod:`optas.collision` obstacles (``Sphere``, ``Box``, ``Capsule``, ``Plane``);
+                their fields may be this builder's parameters.
+            margin: smallest allowed signed distance (m), a number or a parameter expression.
+            self_collision: also keep the robot's links apart (the pairs of
+                :meth:`~optas.collision.RobotGeometry.self_pairs`).
+            links: the links to keep clear (default: every link with collision geometry).
+            geometry: a :class:`~optas.collision.RobotGeometry` of the robot to use (default: one
+                made with its default options, shared by every problem of this robot).
+
+        Returns:
+            the labels of the blocks added.
+
+        Rows that no decision variable can change (a link rigid with the root) are not part of the
+        problem: against fixed obstacles they are checked here (``GeometryError`` naming them if
+        broken); against obstacles that move with parameters, at every solve (a broken one fails the
+        solve by name, "no decision can change it", and the answer solves the rest).
+        """
+        from .collision import robot_geometry
+        from .collision.obstacle import GeometryError, check_unique_names
+        from .collision.rows import collision_blocks
+
+        robot = self.get_model(name)
+        if not isinstance(robot, RobotModel):
+            raise TypeError(f"add_collision_avoidance needs a robot; {name!r} is a task model")
+        geometry = geometry if geometry is not None else robot_geometry(robot)
+        if geometry.robot is not robot:
+            raise ValueError(f"add_collision_avoidance: the geometry given is of robot {geometry.robot.get_name()!r}, "
+                             f"not of {name!r}")
+        obstacles = list(obstacles)
+        check_unique_names(obstacles)
+        known = {e.element_hash() for label in self._parameters for e in cs.symvar(self._parameters[label])}
+        for o in obstacles:
+            foreign = [s.name() for s in o.symbols() if s.element_hash() not in known]
+            if foreign:
+                raise ValueError(f"add_collision_avoidance: obstacle {o.name!r} depends on symbols that are not "
+                                 f"parameters of this builder: {foreign}; make them with add_parameter")
+        margin = self._as_sx(margin, f"{name}_collision", "margin")
+        if margin.numel() != 1:
+            raise ShapeError(f"add_collision_avoidance: margin must be a scalar, got shape {margin.shape}")
+        if self._x_symbols(margin, f"{name}_collision"):
+            raise ValueError("add_collision_avoidance: margin must not depend on decision variables")
+        Q = self.get_robot_states_and_parameters(name)
+        steps = Q.shape[1]
+        blocks, selections = collision_blocks(geometry, Q, obstacles, margin, links, self_collision,
+                                              f"{name}_collision", name, self.add_parameter)
+        added = []
+        fixed_broken = []
+        parameter_only = []
+        with self._made_by("add_collision_avoidance"):
+            for label, row, what in blocks:
+                g = cs.vec(row)
+                xs = self._x_symbols(g, label)
+                if not xs:  # nothing the solver decides moves this link
+                    if g.is_constant() and margin.is_constant():  # fixed for good: checked now
+                        gap = np.asarray(cs.evalf(g)).ravel() - float(cs.evalf(margin))
+                        if np.any(gap < 0):
+                            fixed_broken.append(f"{what}: {float(gap.min()) + float(cs.evalf(margin)):.4g} m, margin "
+                                                f"{float(cs.evalf(margin)):g} m")
+                    else:  # moved by parameters: checked at every solve
+                        parameter_only += [(g[t], f"{what} at step {t}") for t in range(steps)]
+                    continue
+                self._check_label(label, "constraint")
+                self._add_constraint(label, g, margin, cs.inf, False, xs)
+                block = self._constraints[label]
+                block.row_names = [f"{what} at step {t}" for t in range(steps)]
+                block.curvature = False  # distances: their second derivatives cost more than they help
+                added.append(label)
+        if fixed_broken:
+            for label in added:
+                del self._constraints[label]
+            raise GeometryError("add_collision_avoidance: rows no decision variable can change are broken: "
+                                + "; ".join(fixed_broken))
+        for sel in selections:
+            sel.block_labels = [label for label in sel.block_labels if label in self._constraints]
+        if parameter_only:
+            from .selected_rows import ParameterRows
+
+            g = cs.vertcat(*[row for row, _ in parameter_only])
+            selections.append(ParameterRows(g, cs.repmat(margin, g.numel(), 1), [w for _, w in parameter_only],
+                                            f"collision rows of {name!r} that depend on parameters only"))
+        self._selected_rows += selections
+        return added
+
     def _parameter_or_new(self, label: str, m: int) -> cs.SX:
         if label in self._parameters:
             p = self._parameters[label]
@@ -639,7 +737,7 @@ class OptimizationBuilder:
             has_discrete=self._decision_variables.has_discrete_variables(),
         )
         return cls(self._decision_variables.copy(), self._parameters.copy(), self._cost_terms.copy(),
-                   constraints, list(self._models), is_quadratic)
+                   constraints, list(self._models), is_quadratic, selected_rows=list(self._selected_rows))
 
 
 def _square_of_linear(lhs: cs.SX, rhs: cs.SX, xs: List[cs.SX]):

@@ -396,7 +396,8 @@ _RUNTIME_OPTIONS = ("error_on_fail",)
 
 
 def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] = None,
-                 plugin_options: Optional[dict] = None, verbose: bool = False) -> Optional[CompiledNLP]:
+                 plugin_options: Optional[dict] = None, verbose: bool = False,
+                 replaced: Optional[Dict[str, cs.Function]] = None) -> Optional[CompiledNLP]:
     """The NLP ``(x, p) → (f, g)`` and its derivatives as one compiled library (``None`` if none).
 
     For a plugin in :data:`PLUGIN_DERIVATIVES` the library holds that plugin's own gradient,
@@ -404,10 +405,13 @@ def compiled_nlp(x: cs.SX, p: cs.SX, f: cs.SX, g: cs.SX, plugin: Optional[str] =
     options; for any other plugin, the Jacobian of ``(f, g)`` and the Jacobian of that under
     CasADi's ``jac_<name>`` naming, from which the plugin derives what it needs. The
     first-order ``jac_`` is always there (plugins also build multiplier functions from it).
+    ``replaced``: SX functions that take the place of the plugin's own for those options (a Hessian
+    without some rows' curvature), compiled with the rest.
     """
     plugin_options = dict(plugin_options or {})
     sx_nlp = {"x": x, "p": p, "f": f, "g": g}
     derivatives = _plugin_derivatives(plugin, sx_nlp, plugin_options)
+    derivatives.update(replaced or {})
     probe = cs.Function("optas_nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
     flags = nlp_flags(probe.n_instructions() + sum(fn.n_instructions() for fn in derivatives.values()))
     key = function_hash(probe, flags, [t for o in sorted(derivatives) for t in (o, derivatives[o].serialize())])

@@ -29,7 +29,7 @@ The published package's four constraint containers (``lin_eq_constraints``,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Dict, List, Optional, Tuple, Type, TypeVar, cast
+from typing import TYPE_CHECKING, Callable, Dict, List, Optional, Sequence, Tuple, Type, TypeVar, cast
 
 import casadi as cs
 import numpy as np
@@ -48,6 +48,12 @@ _T = TypeVar("_T")
 class Constraint:
     """One labelled constraint block: ``lb(p) ≤ g(x, p) ≤ ub(p)`` (column vectors of one length).
 
+    ``row_names``, when given, says in words what each row is (one string per row), for messages.
+    ``curvature=False`` leaves the block's second derivatives out of the Hessian an NLP plugin is
+    given (:meth:`Optimization.curvature_hessian`): for rows such as signed distances, whose
+    curvature costs far more to evaluate than it helps a solver (a Gauss–Newton treatment of the
+    rows; the answer and its check are unchanged).
+
     ``bound_indexes`` is set when every row of ``g`` is one bare decision
     variable: the indexes of those variables in the stacked ``x``. ``origin``
     names the builder method that made the block (empty for the ``add_*``
@@ -64,6 +70,8 @@ class Constraint:
     bound_indexes: Optional[List[int]] = None
     origin: str = ""
     overrides_limits: bool = False
+    row_names: Optional[List[str]] = None  # what each row means, for messages ("panda_hand to table at step 3")
+    curvature: bool = True  # False: its second derivatives are left out of the Lagrangian's Hessian
 
     def source(self) -> str:
         """How messages name this block: ``"fix_configuration ('kuka_fix_configuration_0')"``."""
@@ -151,10 +159,12 @@ class Optimization:
         constraints: the constraint blocks, in insertion order.
         models: the robot and task models of the builder.
         is_quadratic: True when the cost is at most quadratic in ``x``.
+        selected_rows: families of rows whose slots the solver fills at solve time
+            (:mod:`optas.selected_rows`).
     """
 
     def __init__(self, decision_variables: SXContainer, parameters: SXContainer, cost_terms: SXContainer,
-                 constraints: List[Constraint], models: list, is_quadratic: bool):
+                 constraints: List[Constraint], models: list, is_quadratic: bool, selected_rows: Sequence = ()):
         self.decision_variables = decision_variables
         self.parameters = parameters
         self.cost_terms = cost_terms
@@ -170,6 +180,10 @@ class Optimization:
         self._cache: Dict[str, object] = {}
         self.layout = Layout.of(decision_variables, parameters, self.models)
         self._split_rows()
+        #: rows over slots the solver fills at solve time and checks in full (:mod:`optas.selected_rows`)
+        self.selected_rows = list(selected_rows)
+        for rows in self.selected_rows:
+            rows.bind(self)
 
     # ------------------------------------------------------------------ pickling
 
@@ -185,7 +199,7 @@ class Optimization:
         import pickle
 
         state = (self.decision_variables, self.parameters, self.cost_terms, self.constraints, self.models,
-                 self._is_quadratic)
+                 self._is_quadratic, self.selected_rows)
         with cs.global_pickle_context():
             data = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
         return _unpickle_problem, (type(self), data)
@@ -229,7 +243,7 @@ class Optimization:
         """Name of row ``k`` of ``g``: ``"label[row]"`` of its constraint block."""
         for c in self._rows:
             if k < c.size:
-                return f"{c.label}[{k}]"
+                return f"{c.label}[{k}]" + (f" ({c.row_names[k]})" if c.row_names else "")
             k -= c.size
         raise IndexError(f"row {k} is out of range for g ({self.ng} rows)")
 
@@ -371,6 +385,40 @@ class Optimization:
             return cs.Function("hess_lag", [self.x, self.p, sigma, lam], [H],
                                ["x", "p", "sigma", "lam"], ["hess_lag"])
         return self._cached("hess_lag", make)
+
+    @property
+    def curvature_free_rows(self) -> np.ndarray:
+        """Bool per row of ``g``: True where the block was added with ``curvature=False``."""
+        return self._cached("curvature_free_rows", lambda: np.concatenate(
+            [np.full(c.size, not c.curvature) for c in self._rows]) if self._rows else np.zeros(0, dtype=bool))
+
+    def curvature_hessian(self, x: cs.SX, g: cs.SX, cost: cs.SX, like: cs.Function) -> Optional[cs.Function]:
+        """The Lagrangian Hessian a plugin would build, without the rows of :attr:`curvature_free_rows`.
+
+        Args:
+            x, g, cost: the NLP as the plugin sees it (its variables, rows and cost, SX).
+            like: the plugin's own Hessian function (``nlp_hess_l``): inputs ``(x, p, lam_f,
+                lam_g)``, output of its sparsity (one triangle or both), whose names and sparsity
+                the result takes.
+
+        Returns:
+            the function, or ``None`` when every row keeps its curvature.
+        """
+        free = self.curvature_free_rows
+        if not free.any():
+            return None
+        lam_f = cs.SX.sym("lam_f")
+        lam_g = cs.SX.sym("lam_g", g.numel())
+        kept = np.flatnonzero(~free).tolist()
+        lag = lam_f * cost + (cs.dot(lam_g[kept], g[kept]) if kept else 0)
+        H = cs.hessian(lag, x)[0]
+        target = like.sparsity_out(0)
+        if target.is_triu():
+            H = cs.triu(H)
+        elif target.is_tril():
+            H = cs.tril(H)
+        H = cs.project(H, target)
+        return cs.Function(like.name(), [x, self.p, lam_f, lam_g], [H], like.name_in(), like.name_out())
 
     def stage_layout(self) -> "StageLayout":
         """Variables and rows in time-step order, for an optimal-control solver (:mod:`optas.stages`).

@@ -38,9 +38,10 @@ import numpy as np
 from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
 from ..layout import Slot
 from ..optimization import ConstraintCheck, Optimization, Violation
+from ..selected_rows import MAX_ROUNDS
 from ._dm import DMView, dense_head, dense_values, native_dm_copy
 from ._numeric import BufferedFunction
-from .status import SEED, SOLUTION, BackendReport, SolveStatus, failure_category
+from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
 #: conflicts named in a status text (the rest are counted; all are in ``status.conflicts``)
 _CONFLICTS_SHOWN = 3
@@ -121,6 +122,11 @@ class Solver(abc.ABC):
         self._conflict_check = self._make_conflict_check()
         self._violation_check: Optional[BufferedFunction] = None
         self._is_setup = False
+        # rows over slots filled at solve time (optas.selected_rows): this solver's state for each, and
+        # the reset_parameters keys they take themselves (a point cloud by its obstacle's name)
+        self._selected = [(rows, rows.new_state()) for rows in optimization.selected_rows]
+        self._selected_inputs = {label: (rows, state) for rows, state in self._selected
+                                 for label in rows.input_labels()}
 
     # -------------------------------------------------------------- problem type
 
@@ -230,8 +236,16 @@ class Solver(abc.ABC):
         self._write_dict(self._x0, x0, parameters=False)
 
     def reset_parameters(self, p: Dict[str, object]) -> None:
-        """Set the parameters by label; missing labels are zero."""
+        """Set the parameters by label; missing labels are zero (a point cloud's: the points its
+        obstacle was made with)."""
         self._p[:] = 0.0
+        if self._selected_inputs:
+            p = dict(p or {})
+            for rows, state in self._selected:
+                rows.reset_inputs(state)
+            for label in [k for k in p if k in self._selected_inputs]:
+                rows, state = self._selected_inputs[label]
+                rows.set_input(state, label, p.pop(label))
         self._write_dict(self._p, p, parameters=True)
 
     def _write_dict(self, target: np.ndarray, values: Optional[Mapping[str, object]], parameters: bool) -> None:
@@ -291,14 +305,10 @@ class Solver(abc.ABC):
             x = self._x0.copy()
             conflicts = self.opt.describe_bounds_conflicts(self._p, self.feasibility_tol)
             report = BackendReport(False, None, {}, SEED, failure=_conflict_text(conflicts, conflict))
+        elif self._selected:
+            x, report = self._solve_selected()
         else:
-            try:
-                x = np.asarray(self._solve(), dtype=float).ravel()  # a fresh array: no second copy
-            except Exception as e:  # a backend that raises fails this solve, never the caller's loop
-                x = self._x0.copy()
-                report = BackendReport(False, None, {}, SEED, failure=f"backend error: {type(e).__name__}: {e}")
-            else:
-                report = self._report if self._report is not None else self._published_report()
+            x, report = self._solve_backend()
         violation = report.max_violation if report.max_violation is not None else self._violation(x)
         success = bool(report.converged) and violation <= self.feasibility_tol
         failure, text = None, report.status
@@ -315,6 +325,52 @@ class Solver(abc.ABC):
             raise error(f"{type(self).__name__} failed: {self._status.status}", self._status, self,
                         **({"conflicts": conflicts} if conflicts else {}))
         return x
+
+    def _solve_backend(self) -> Tuple[np.ndarray, BackendReport]:
+        """One call of the backend from ``self._x0`` at ``self._p``: its point and report."""
+        try:
+            x = np.asarray(self._solve(), dtype=float).ravel()  # a fresh array: no second copy
+        except Exception as e:  # a backend that raises fails this solve, never the caller's loop
+            failure = f"backend error: {type(e).__name__}: {e}"
+            return self._x0.copy(), BackendReport(False, None, {}, SEED, failure=failure)
+        return x, self._report if self._report is not None else self._published_report()
+
+    def _solve_selected(self) -> Tuple[np.ndarray, BackendReport]:
+        """Solve with rows over slots (:mod:`optas.selected_rows`): fill the slots at the seed, solve,
+        check every term; while a term left out is broken, fill them again at the answer and solve
+        again from it. The seed is the caller's again afterwards."""
+        seed = self._x0.copy()
+        x = seed
+        try:
+            for _ in range(1, MAX_ROUNDS + 1):
+                for rows, state in self._selected:
+                    rows.prepare(state, x, self._p)
+                x, report = self._solve_backend()
+                if not report.converged:
+                    return x, report
+                short = self._selected_shortfall(x)
+                if short is None:
+                    return x, report
+                if not short.resolvable:
+                    return x, report._replace(converged=False, result=LAST_ITERATE, failure=(
+                        f"constraints violated: {short.words} (the answer holds every other row)"))
+                self._x0[:] = x
+            failure = (f"constraints violated: {short.words}, after {MAX_ROUNDS} solves with the terms nearest "
+                       "each answer")
+            return x, report._replace(converged=False, failure=failure, result=LAST_ITERATE)
+        finally:
+            self._x0[:] = seed
+
+    def _selected_shortfall(self, x: np.ndarray):
+        """The worst row over every term of the selected rows at ``x`` (``None``: all hold)."""
+        worst = None
+        for rows, state in self._selected:
+            s = rows.check(state, x, self._p, self.feasibility_tol)
+            # one that no solve can mend decides; else the worst
+            if s is not None and (worst is None or (
+                    worst.resolvable and (not s.resolvable or s.amount > worst.amount))):
+                worst = s
+        return worst
 
     def solve_batch(self, params, seeds=None, *, engine="auto", chunk_size: Optional[int] = None,
                     multistart: int = 0, progress: bool = False, seed: int = 0,
@@ -449,7 +505,10 @@ class Solver(abc.ABC):
             return report.failure, report.failure if backend is None else f"{report.failure} (backend: {backend})"
         if not report.converged:
             backend = backend if backend is not None else _read_status(report)
-            return failure_category(backend), f"{failure_category(backend)} (backend: {backend})"
+            text = f"{failure_category(backend)} (backend: {backend})"
+            if report.result != SEED and violation > self.feasibility_tol and np.isfinite(violation):
+                text += f"; worst at the returned point: {self._worst_row(x)}"  # which row, in words
+            return failure_category(backend), text
         worst = self._worst_row(x)
         return ("constraints violated",
                 f"constraints violated at the returned point: {worst} (scaled violation {violation:.3g}, "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Mapping, Optional, Union, cast
+from typing import Any, Dict, Mapping, Optional, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -277,6 +277,7 @@ class CasADiSolver(Solver):
         if layout is not None:
             nlp = reordered_nlp(nlp, layout)
         sx_nlp = dict(nlp)
+        replaced = self._curvature_free_hessian(name, nlp, options) if layout is None else {}
         library = None
         if compile:
             from ..codegen import compiled_nlp
@@ -286,10 +287,12 @@ class CasADiSolver(Solver):
             # problem's functions (and the derivatives the plugin takes as options).
             library = self._mapped_library(name, layout, options)
             if library is None:
-                compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options)
+                compiled = compiled_nlp(nlp["x"], nlp["p"], nlp["f"], nlp["g"], name, options, replaced=replaced)
                 if compiled is not None:
                     nlp = compiled.nlp
                     options.update(compiled.options)
+                    replaced = {}
+        options.update(replaced)
         self._kind = "nlp"
         self._options = options
 
@@ -302,6 +305,23 @@ class CasADiSolver(Solver):
             self._make_plugin = lambda opts: cs.nlpsol("optas_nlp", name, nlp, opts)
         # the plugin over the SX functions, for a generated whole loop (optas.solvers.whole_loop)
         self._make_sx_plugin = lambda opts: cs.nlpsol("optas_nlp_loop", name, sx_nlp, opts)
+
+    def _curvature_free_hessian(self, name: str, nlp: dict, options: dict) -> Dict[str, cs.Function]:
+        """``{"hess_lag": function}`` without the curvature of rows added with ``curvature=False``
+        (collision distances), for a plugin that takes its Hessian as an option and was not given
+        one or told to approximate it; else empty."""
+        from ..codegen import PLUGIN_DERIVATIVES
+
+        if "hess_lag" not in PLUGIN_DERIVATIVES.get(name, {}) or "hess_lag" in options:
+            return {}
+        if options.get("hessian_approximation", "exact") != "exact" or \
+                options.get("ipopt.hessian_approximation", "exact") != "exact":
+            return {}
+        if not self.opt.curvature_free_rows.any():
+            return {}
+        twin = cs.nlpsol("optas_twin", name, nlp, {k: v for k, v in options.items() if k != "error_on_fail"})
+        H = self.opt.curvature_hessian(nlp["x"], nlp["g"], nlp["f"], twin.get_function("nlp_hess_l"))
+        return {"hess_lag": H} if H is not None else {}
 
     def _mapped_library(self, name: str, layout: Optional[StageLayout], options: dict) -> Optional[Path]:
         """The compiled library of the NLP as mapped step functions (``None`` below

@@ -24,8 +24,16 @@ nothing from the internet)::
     viz.save_plan("plan.npz", robot, Q, t, obstacles=..., paths={"target": P})
     viz.serve(robot, plan="plan.npz", port=8080)     # or: optas view robot.urdf --plan plan.npz
 
+**Collision geometry**: give :mod:`optas.collision` obstacles (boxes, capsules, spheres, planes,
+point clouds; with numbers) as ``obstacles`` and a :class:`~optas.collision.RobotGeometry` as
+``geometry`` to draw the robot's fitted balls too; both views draw them, and plan files keep them::
+
+    geometry = optas.collision.robot_geometry(robot)
+    viz.show_plan(robot, Q, t, obstacles=[Box("table", ...), Points("scan", P, 0.01)], geometry=geometry)
+    viz.clearance_plot(geometry, Q, t, obstacles=..., margin=0.01, png="clearance.png")
+
 Plan files (``.npz``/``.json``: ``joint_names``, ``t``, ``Q`` ndof×N, ``obstacles`` K×4,
-``paths``) are described in :mod:`optas.visualize.plan`. Robot visuals (every URDF
+``paths``, ``shapes``, ``balls``) are described in :mod:`optas.visualize.plan`. Robot visuals (every URDF
 geometry, ``package://`` paths, material colours) come from
 :mod:`optas.visualize.urdf_visuals`; a missing mesh file is a :class:`MeshNotFoundWarning`.
 """
@@ -45,6 +53,8 @@ _LAZY = {
     "render_plan": ("show", "render_plan"),
     "cli_view": ("cli", "cli_view"),
     "add_view_arguments": ("cli", "add_view_arguments"),
+    "clearance_plot": ("clearance", "clearance_plot"),
+    "clearance_curves": ("clearance", "clearance_curves"),
 }
 
 __all__ = ["Plan", "load_plan", "make_plan", "save_plan", "MeshNotFoundWarning", "DEFAULT_RGBA", *_LAZY]

@@ -8,7 +8,8 @@ import argparse
 def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``optas view`` options to ``parser``."""
     parser.add_argument("urdf", help="robot description (URDF or xacro file)")
-    parser.add_argument("--plan", help="plan file (.npz or .json) written by optas.visualize.save_plan")
+    parser.add_argument("--plan", help="plan file (.npz or .json) written by optas.visualize.save_plan; its "
+                        "obstacles and the robot's collision balls, if saved, are drawn too")
     parser.add_argument("--port", type=int, default=8080, help="TCP port on 127.0.0.1 (default 8080; 0: any free port)")
     parser.add_argument("--host", default="127.0.0.1", help="loopback address to serve on (default 127.0.0.1)")
     parser.add_argument("--png", help="also render the plan (or the robot) off screen to this PNG file")

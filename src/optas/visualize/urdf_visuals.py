@@ -17,15 +17,14 @@ directories of installed Python packages (e.g. ``example-robot-data``'s
 from __future__ import annotations
 
 import functools
-import os
-import re
-import sys
 import warnings
 import weakref
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, cast
 
 import numpy as np
+
+from ..models.mesh_files import package_dirs, resolve_mesh_filename  # noqa: F401  (re-exported)
 
 #: Colour (RGBA in [0, 1]) of a visual with no URDF material and no colour in its file.
 RGBA = Tuple[float, float, float, float]
@@ -92,108 +91,6 @@ def matrix_to_wxyz(R: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------- mesh file paths
-
-
-def _package_xml_name(directory: str) -> Optional[str]:
-    path = os.path.join(directory, "package.xml")
-    if not os.path.isfile(path):
-        return None
-    try:
-        with open(path, encoding="utf-8", errors="replace") as f:
-            m = re.search(r"<name>\s*([^<\s]+)\s*</name>", f.read())
-    except OSError:
-        return None
-    return m.group(1) if m else None
-
-
-def _ros_package_path_dirs(package: str) -> List[str]:
-    found = []
-    for root in filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)):
-        if not os.path.isdir(root):
-            continue
-        # A ROS_PACKAGE_PATH entry is a package itself or a tree of packages.
-        base_depth = root.rstrip(os.sep).count(os.sep)
-        for d, subdirs, _ in os.walk(root):
-            if os.path.basename(d) == package or _package_xml_name(d) == package:
-                found.append(d)
-                subdirs[:] = []
-            elif d.count(os.sep) - base_depth >= 3:
-                subdirs[:] = []
-    return found
-
-
-def _python_share_dirs() -> List[str]:
-    """``share`` folders of installed Python packages (cmeel wheels, data_files) and prefixes."""
-    roots = []
-    for p in sys.path:
-        if p and os.path.isdir(p):
-            roots.append(os.path.join(p, "cmeel.prefix", "share"))
-    for prefix in {sys.prefix, sys.base_prefix, getattr(sys, "exec_prefix", sys.prefix)}:
-        roots.append(os.path.join(prefix, "share"))
-    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH", "COLCON_PREFIX_PATH"):
-        for prefix in filter(None, os.environ.get(var, "").split(os.pathsep)):
-            roots.append(os.path.join(prefix, "share"))
-    return [r for r in dict.fromkeys(roots) if os.path.isdir(r)]
-
-
-def package_dirs(package: str, urdf_dirname: Optional[str] = None) -> List[str]:
-    """Candidate folders of a ROS package named ``package``, most specific first."""
-    dirs = _ros_package_path_dirs(package)
-    for share in _python_share_dirs():
-        dirs.append(os.path.join(share, package))
-    # A Python package of that name (e.g. meshes shipped inside a module).
-    import importlib.util
-
-    try:
-        spec = importlib.util.find_spec(package.replace("-", "_"))
-    except (ImportError, ValueError):
-        spec = None
-    if spec is not None and spec.submodule_search_locations:
-        dirs.extend(spec.submodule_search_locations)
-    # The folders above the URDF: the package may simply be the tree the URDF lives in.
-    if urdf_dirname:
-        d = os.path.abspath(urdf_dirname)
-        while True:
-            if os.path.basename(d) == package or _package_xml_name(d) == package:
-                dirs.append(d)
-            dirs.append(os.path.join(d, package))
-            parent = os.path.dirname(d)
-            if parent == d:
-                break
-            d = parent
-    return [d for d in dict.fromkeys(dirs) if os.path.isdir(d)]
-
-
-def resolve_mesh_filename(filename: str, urdf_dirname: Optional[str] = None) -> Tuple[Optional[str], List[str]]:
-    """Find the file a URDF mesh ``filename`` names.
-
-    Returns:
-        ``(path, tried)``: the existing path or ``None``, and the places looked at.
-    """
-    tried: List[str] = []
-    if filename.startswith("package://"):
-        package, _, rel = filename[len("package://"):].partition("/")
-        for d in package_dirs(package, urdf_dirname):
-            candidate = os.path.join(d, rel)
-            tried.append(candidate)
-            if os.path.isfile(candidate):
-                return candidate, tried
-        if not tried:
-            tried.append(f"no folder for package {package!r} (ROS_PACKAGE_PATH, Python share dirs, above the URDF)")
-        return None, tried
-    if filename.startswith("file://"):
-        filename = filename[len("file://"):]
-    filename = os.path.expanduser(filename)
-    candidates = [filename] if os.path.isabs(filename) else []
-    if not os.path.isabs(filename):
-        if urdf_dirname:
-            candidates.append(os.path.join(urdf_dirname, filename))
-        candidates.append(os.path.abspath(filename))
-    for c in candidates:
-        tried.append(c)
-        if os.path.isfile(c):
-            return c, tried
-    return None, tried
 
 
 # -------------------------------------------------------------- mesh loading

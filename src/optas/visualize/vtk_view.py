@@ -76,6 +76,16 @@ def _vec(x, n: Optional[int] = None, what: str = "value") -> np.ndarray:
     return a
 
 
+def _points_rows(points, what: str) -> np.ndarray:
+    """Points as an M×3 array from 3×M columns (or M×3 rows when M ≠ 3)."""
+    P = np.array(points, dtype=float)
+    if P.ndim == 1 and P.size in (0, 3):
+        P = P.reshape(3, -1)
+    if P.ndim != 2 or 3 not in P.shape:
+        raise ValueError(f"{what} must be 3×M (or M×3), got shape {P.shape}")
+    return np.ascontiguousarray(P.T if P.shape[0] == 3 else P)
+
+
 def _rotation(orientation, euler_seq: str = "xyz", euler_degrees: bool = False) -> np.ndarray:
     """3×3 rotation from a quaternion ``[x, y, z, w]`` or Euler angles."""
     from scipy.spatial.transform import Rotation
@@ -316,12 +326,15 @@ class Visualizer:
             position: ArrayLike = (0.0, 0.0, 0.0), orientation: ArrayLike = (0.0, 0.0, 0.0),
             euler_seq: str = "xyz", euler_degrees: bool = False):
         """Draw a box of size ``scale`` = [L, W, H] (m) centred at ``position``."""
+        return self._box(scale, rgb, alpha, _transform(position, orientation, euler_seq, euler_degrees))
+
+    def _box(self, scale, rgb, alpha, T):
         v = self._vtk
         s = _vec(scale, 3, "scale")
         src = v.vtkCubeSource()
         src.SetBounds(-s[0] / 2, s[0] / 2, -s[1] / 2, s[1] / 2, -s[2] / 2, s[2] / 2)
         actor = self._actor(src)
-        self.set_transformation(actor, _transform(position, orientation, euler_seq, euler_degrees))
+        self.set_transformation(actor, T)
         self.set_rgba(actor, rgb, alpha)
         return self._add(actor)
 
@@ -352,6 +365,144 @@ class Visualizer:
         Rx = np.eye(4)
         Rx[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]  # +90° about x takes VTK's y axis to z
         return self._cylinder(radius, height, rgb, alpha, resolution, T @ Rx)
+
+    def spheres(self, centers: ArrayLike, radii: ArrayLike, rgb: Optional[ArrayLike] = None, alpha: float = 1.0,
+                resolution: int = 16, add: bool = True):
+        """Draw many spheres as one actor (fast for thousands): centres are the columns of
+        ``centers`` (3×M, m; an M×3 array with M ≠ 3 is read by rows), ``radii`` M values or one (m)."""
+        v = self._vtk
+        ns = v.numpy_support
+        C = _points_rows(centers, "centers")
+        r = np.asarray(radii, dtype=float).ravel()
+        r = np.full(len(C), float(r[0])) if r.size == 1 else r
+        if r.size != len(C):
+            raise ValueError(f"radii needs {len(C)} entries (one per centre) or one, got {r.size}")
+        if np.any(r < 0):
+            raise ValueError(f"radii must be ≥ 0 (m), got {r.tolist()}")
+        pd = v.vtkPolyData()
+        pts = v.vtkPoints()
+        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(C), deep=True))
+        pd.SetPoints(pts)
+        scale = ns.numpy_to_vtk(np.ascontiguousarray(r), deep=True)
+        scale.SetName("radius")
+        pd.GetPointData().SetScalars(scale)
+        src = v.vtkSphereSource()
+        src.SetRadius(1.0)  # scaled by each point's radius
+        src.SetThetaResolution(int(resolution))
+        src.SetPhiResolution(int(resolution))
+        glyphs = v.vtkGlyph3D()
+        glyphs.SetSourceConnection(src.GetOutputPort())
+        glyphs.SetInputData(pd)
+        glyphs.SetScaleModeToScaleByScalar()
+        glyphs.SetScaleFactor(1.0)
+        glyphs.OrientOff()
+        actor = self._actor(glyphs)
+        actor.GetMapper().ScalarVisibilityOff()  # the radii scale the glyphs; they are not colours
+        self.set_rgba(actor, rgb, alpha)
+        return self._add(actor, add)
+
+    def point_cloud(self, points: ArrayLike, rgb: Optional[ArrayLike] = None, alpha: float = 1.0,
+                    point_size: float = 4.0, add: bool = True):
+        """Draw points (columns of 3×M, m; an M×3 array with M ≠ 3 is read by rows) as round dots
+        ``point_size`` pixels wide: one actor of vertices, fast for 10⁵ points."""
+        v = self._vtk
+        ns = v.numpy_support
+        P = _points_rows(points, "points")
+        pd = v.vtkPolyData()
+        pts = v.vtkPoints()
+        pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(P), deep=True))
+        pd.SetPoints(pts)
+        cells = v.vtkCellArray()
+        cells.SetData(ns.numpy_to_vtkIdTypeArray(np.arange(len(P) + 1, dtype=np.int64), deep=True),
+                      ns.numpy_to_vtkIdTypeArray(np.arange(len(P), dtype=np.int64), deep=True))
+        pd.SetVerts(cells)
+        actor = self._actor(pd)
+        prop = actor.GetProperty()
+        prop.SetPointSize(float(point_size))
+        prop.RenderPointsAsSpheresOn()
+        self.set_rgba(actor, rgb, alpha)
+        return self._add(actor, add)
+
+    def capsule(self, p0: ArrayLike, p1: ArrayLike, radius: float, rgb: Optional[ArrayLike] = None,
+                alpha: float = 1.0, resolution: int = 24):
+        """Draw the capsule of ``radius`` (m) around the segment ``p0``–``p1`` (world frame, m)."""
+        from .plan import capsule_mesh
+
+        V, F = capsule_mesh(_vec(p0, 3, "p0"), _vec(p1, 3, "p1"), float(radius), int(resolution),
+                            max(3, int(resolution) // 4))
+        actor = self._actor(self._polydata_from_triangles(V, F))
+        self.set_rgba(actor, rgb, alpha)
+        return self._add(actor)
+
+    def plane(self, normal: ArrayLike = (0.0, 0.0, 1.0), offset: float = 0.0, center: ArrayLike = (0.0, 0.0, 0.0),
+              size: float = 2.0, rgb: Optional[ArrayLike] = None, alpha: float = 1.0):
+        """Draw a square patch ``size`` m wide of the plane ``normal·x = offset`` (world frame, m),
+        centred at ``center`` projected on the plane."""
+        from .plan import plane_patch
+
+        n = _vec(normal, 3, "normal")
+        if not np.linalg.norm(n) > 0:
+            raise ValueError("normal must be a non-zero direction")
+        V, F = plane_patch(n, float(offset), _vec(center, 3, "center"), float(size))
+        actor = self._actor(self._polydata_from_triangles(V, F))
+        # Drawn just behind lines in the same plane (a floor grid), which stay visible on it.
+        actor.GetMapper().SetRelativeCoincidentTopologyPolygonOffsetParameters(2.0, 2.0)
+        self.set_rgba(actor, rgb, alpha)
+        return self._add(actor)
+
+    def obstacle(self, shape, rgb: Optional[ArrayLike] = None, alpha: Optional[float] = None,
+                 center: ArrayLike = (0.0, 0.0, 0.0), plane_size: float = 2.0, point_size: float = 4.0) -> list:
+        """Draw an :mod:`optas.collision` obstacle with numbers (or its plan dict, see
+        :data:`optas.visualize.plan.SHAPE_FIELDS`) in its kind's colour
+        (:data:`~optas.visualize.plan.SHAPE_RGBA`) unless ``rgb``/``alpha`` are given.
+
+        A plane is a square patch ``plane_size`` m wide centred at ``center`` projected on it; a point
+        cloud is dots ``point_size`` pixels wide, and, for up to 5000 points of a radius of 5 mm or
+        more, translucent balls of that radius too.
+        """
+        from .plan import SHAPE_RGBA, normalize_shape
+
+        s = normalize_shape(shape)
+        kind = s["kind"]
+        rgb = SHAPE_RGBA[kind][:3] if rgb is None else rgb
+        a = SHAPE_RGBA[kind][3] if alpha is None else float(alpha)
+        if kind == "sphere":
+            return [self.sphere(s["radius"], s["position"], rgb, a, theta_resolution=32, phi_resolution=32)]
+        if kind == "box":
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = s["rotation"], s["position"]
+            return [self._box(2.0 * np.asarray(s["half_extents"]), rgb, a, T)]
+        if kind == "capsule":
+            return [self.capsule(s["p0"], s["p1"], s["radius"], rgb, a)]
+        if kind == "plane":
+            return [self.plane(s["normal"], s["offset"], center, plane_size, rgb, a)]
+        P = np.asarray(s["points"], dtype=float).reshape(-1, 3)
+        actors = [self.point_cloud(P.T, rgb, a, point_size)]
+        if s["radius"] >= 0.005 and 0 < len(P) <= 5000:
+            actors.append(self.spheres(P.T, s["radius"], rgb, 0.35 * a, resolution=10))
+        return actors
+
+    def collision_balls(self, robot_model, q: Optional[ArrayLike] = None, balls=None,
+                        rgb: Optional[ArrayLike] = None, alpha: Optional[float] = None, resolution: int = 16):
+        """Draw the robot's fitted collision balls at configuration ``q`` (default zeros), one actor.
+
+        ``balls``: a :class:`~optas.collision.RobotGeometry` (default: ``robot_geometry(robot_model)``)
+        or ``{link: n×4 [x, y, z, r]}`` in the link frames (m). Colour
+        :data:`~optas.visualize.plan.BALL_RGBA` unless ``rgb``/``alpha`` are given.
+        """
+        from .plan import BALL_RGBA, balls_in_world, normalize_balls
+
+        if balls is None:
+            from ..collision import robot_geometry
+
+            balls = robot_geometry(robot_model)
+        b = normalize_balls(balls)
+        check_links(robot_model, list(b), "ball link (not a link of the robot)")
+        q = np.zeros(robot_model.ndof) if q is None else np.array(q, dtype=float).ravel()
+        poses = link_poser(robot_model, [link for link in robot_model.link_names if link in b])(q)
+        W = balls_in_world(b, poses)
+        return self.spheres(W[:, :3].T, W[:, 3], BALL_RGBA[:3] if rgb is None else rgb,
+                            BALL_RGBA[3] if alpha is None else float(alpha), resolution)
 
     def text(self, msg: str = "Hello, world!", position: ArrayLike = (0.0, 0.0, 0.0),
              scale: ArrayLike = (1.0, 1.0, 1.0), rgb: Optional[ArrayLike] = None, alpha: float = 1.0):
