@@ -77,8 +77,11 @@ nav:
       - Mixed integer: generated/examples/mixed_integer.md
       - Pushing: generated/examples/pushing.md
       - Sphere collision: generated/examples/sphere_collision.md
+      - Collision-free IK: generated/examples/collision_ik.md
+      - Collision-free plans: generated/examples/collision_plan.md
       - Torque control: generated/examples/torque_control.md
       - Minimum time: generated/examples/minimum_time.md
+  - Collision avoidance: collision.md
   - Batch solving: batch.md
   - ROS: ros.md
   - API reference:
@@ -93,6 +96,7 @@ nav:
       - SXContainer: api/sx_container.md
       - Linear algebra: api/linalg.md
       - Managers (templates): api/templates.md
+      - Collision geometry: api/collision.md
       - Visualisation: api/visualize.md
       - Exceptions: api/exceptions.md
   - Changelog: changelog.md

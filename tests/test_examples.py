@@ -125,6 +125,25 @@ def test_sphere_collision(tmp_path):
     assert len(m["links"]) >= 3
 
 
+def test_collision_ik(tmp_path):
+    """Every answer reaches its target and clears the scene and the arm itself by the margin, as
+    PyBullet measures with the URDF's own shapes (not the fitted balls the solver saw)."""
+    m = _run("collision_ik", tmp_path)
+    assert m["solved"] == m["targets"]
+    assert m["min_clearance_m"] >= 0.01 - 1e-5
+    assert m["max_reach_error_m"] < 1e-5
+    assert "elastic" in m["picked"]
+
+
+def test_collision_plan(tmp_path):
+    """Plans whose straight line hits an obstacle: clear by the margin at every state and clear between
+    the states (PyBullet, four interpolated states between each two)."""
+    m = _run("collision_plan", tmp_path)
+    assert m["clear_plans"] == m["plans"] == m["solved"]
+    assert m["min_clearance_states_m"] >= 0.01 - 1e-5
+    assert m["min_clearance_between_m"] >= 0.0
+
+
 def test_torque_control(tmp_path):
     m = _run("torque_control", tmp_path)
     assert m["max_rnea_vs_pybullet_nm"] < 1e-6

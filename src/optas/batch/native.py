@@ -55,6 +55,10 @@ def thread_safety(solver: Any) -> Optional[str]:
         return f"{type(solver).__name__} is not a CasADi plugin; only CasADi plugins run in CasADi's thread map"
     if type(solver)._solve is not CasADiSolver._solve:  # a subclass's own solve must see every entry
         return f"{type(solver).__name__} overrides _solve, which a map of the plugin would bypass"
+    if solver.opt.selected_rows:
+        return "its rows over slots are filled for each entry's own seed (optas.selected_rows), which a map bypasses"
+    if getattr(solver, "_elastic", None) is not None:
+        return "it solves the problem with elastic equalities (optas.solvers.elastic), which a map bypasses"
     name = solver.solver_name
     if name == "ipopt":
         return "IPOPT with MUMPS gains nothing from threads (MUMPS calls are serialised)"

@@ -24,8 +24,10 @@ if TYPE_CHECKING:
     from .points import Points
     from .robot_geometry import RobotGeometry
 
-#: ball pairs per row and time step
-SLOTS = 4
+#: ball pairs per row and time step: on the LWR collision IK 2 solved the same targets as 4 in 0.83× the
+#: time (the Jacobian of the rows 40k instead of 64k instructions); what they miss, the check after the
+#: solve catches
+SLOTS = 2
 #: parameters per slot: a ball centre in its link's frame (3), the other's (3), their radii's sum
 SLOT_SIZE = 7
 #: where an empty slot's second ball goes (m): far from anything, so it never decides a row
@@ -61,12 +63,6 @@ class _BallModel:
         i = self.links.index(link)
         return np.arange(self.offsets[i], self.offsets[i + 1])
 
-    def world_centers(self, Q: np.ndarray) -> np.ndarray:
-        """(T, N, 3) ball centres for the joint vectors in the columns of ``Q`` (ndof×T)."""
-        T = Q.shape[1]
-        C = np.asarray(self.centers.map(T)(Q)) if T > 1 else np.asarray(self.centers(Q))
-        return cast(np.ndarray, C.reshape(3, T, -1).transpose(1, 2, 0) if T > 1 else C.T[None])  # columns: step-major
-
 
 class _Rows(SelectedRows):
     """Common part: the robot's joint vectors per step from ``(x, p)``, the margin, the slot parameter."""
@@ -83,8 +79,13 @@ class _Rows(SelectedRows):
         self.steps = Q.shape[1]
 
     def bind(self, opt: Any) -> None:
-        self._q_fn = cs.Function("selected_rows_q", [opt.x, opt.p], [self._Q])
-        self._margin_fn = cs.Function("selected_rows_margin", [opt.p], [self._margin])
+        from ..buffered_function import BufferedFunction
+
+        # every step's ball centres from (x, p) in one native call on preallocated arrays: the selection
+        # runs before and after every solve, where a CasADi call from NumPy would cost 0.1–0.2 ms
+        cols = [self.balls.centers(self._Q[:, t]) for t in range(self.steps)]
+        self._centres_fn = BufferedFunction(cs.Function("selected_rows_centres", [opt.x, opt.p],
+                                                        [cs.horzcat(*cols), self._margin]))
         slot = opt.layout.p_slot(self._label)
         self._start = slot.start
         # rows fixed by the measurement alone are not enforced (optas.bounds): not checked either
@@ -98,8 +99,16 @@ class _Rows(SelectedRows):
             if label in start:
                 self._measured[:, r] = measured[start[label]: start[label] + self.steps]
 
-    def _joint_vectors(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        return np.asarray(self._q_fn(x, p))
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_centres_fn", None)  # native buffers: made again by bind() where the problem is rebuilt
+        return state
+
+    def _centres(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(T, N, 3) world centres of every ball at ``(x, p)`` (a view of the function's output buffer)."""
+        f = self._centres_fn
+        out = f(x, p)[0]
+        return out.reshape(self.steps, -1, 3)  # CasADi's column-major 3×(N·T): ball after ball, step after step
 
     def _write(self, p: np.ndarray, a_local: np.ndarray, b: np.ndarray, rsum: np.ndarray) -> None:
         """Slots ``(T, rows, SLOTS)`` into ``p`` (the parameter is SLOT_SIZE·SLOTS × rows·T, column-major:
@@ -108,7 +117,7 @@ class _Rows(SelectedRows):
         p[self._start: self._start + block.size] = block.reshape(-1)
 
     def _shortfall(self, dmin: np.ndarray, p: np.ndarray, tol: float) -> Optional[Shortfall]:
-        margin = float(self._margin_fn(p))
+        margin = float(self._centres_fn.outputs[1][0])  # evaluated with the centres, at these p
         gap = margin - dmin
         gap[self._measured] = -np.inf
         k = int(np.argmax(gap))
@@ -129,43 +138,39 @@ class SelfPairSelection(_Rows):
         self.what = f"self-collision of {robot_name!r}"
         self._label = label
         self.pairs = list(pairs)
-        # every ball pair of every row, padded to one length (pads: distance +inf)
-        lists = []
+        # every ball pair of every row, row after row (a row's pairs contiguous: segments)
+        firsts, seconds, counts = [], [], []
         for a, b in pairs:
             ia, ib = balls.ball_range(a), balls.ball_range(b)
-            lists.append((np.repeat(ia, len(ib)), np.tile(ib, len(ia))))
-        M = max(len(i) for i, _ in lists)
-        self._I = np.zeros((len(pairs), M), dtype=np.int64)
-        self._J = np.zeros((len(pairs), M), dtype=np.int64)
-        self._pad = np.ones((len(pairs), M), dtype=bool)
-        for r, (i, j) in enumerate(lists):
-            self._I[r, :len(i)], self._J[r, :len(j)], self._pad[r, :len(i)] = i, j, False
+            firsts.append(np.repeat(ia, len(ib)))
+            seconds.append(np.tile(ib, len(ia)))
+            counts.append(len(ia) * len(ib))
+        self._I, self._J = np.concatenate(firsts), np.concatenate(seconds)
         self._R = balls.radii[self._I] + balls.radii[self._J]
+        self._starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self._counts = np.asarray(counts, dtype=np.int64)
+        self._segment = np.repeat(np.arange(len(pairs)), counts)
+        # the k-th nearest pair of a row is entry starts + min(k, count − 1) of its sorted segment
+        self._pick = self._starts[:, None] + np.minimum(np.arange(SLOTS)[None, :], self._counts[:, None] - 1)
 
     def _distances(self, C: np.ndarray) -> np.ndarray:
-        """(T, rows, M) signed distances of every ball pair (pads +inf)."""
-        D = np.linalg.norm(C[:, self._I] - C[:, self._J], axis=-1) - self._R
-        D[:, self._pad] = np.inf
-        return cast(np.ndarray, D)
+        """(T, pairs) signed distances of every ball pair, row after row."""
+        d = np.take(C, self._I, axis=1) - np.take(C, self._J, axis=1)
+        return cast(np.ndarray, np.sqrt(np.einsum("tpk,tpk->tp", d, d)) - self._R)
 
     def prepare(self, state: Any, x: np.ndarray, p: np.ndarray) -> None:
-        C = self.balls.world_centers(self._joint_vectors(x, p))
-        D = self._distances(C)
-        k = min(SLOTS, D.shape[2])
-        near = np.argpartition(D, k - 1, axis=2)[..., :k] if k < D.shape[2] else np.broadcast_to(
-            np.arange(D.shape[2]), D.shape)
-        if k < SLOTS:  # fewer pairs than slots: repeat the nearest
-            near = np.concatenate([near, np.repeat(near[..., :1], SLOTS - k, axis=2)], axis=2)
-        # a pad may be chosen only where a row has fewer real pairs than slots: use its first pair then
-        rows = np.arange(len(self.pairs))[None, :, None]
-        near = np.where(self._pad[rows, near], 0, near)
-        ia, ib = self._I[rows, near], self._J[rows, near]
+        D = self._distances(self._centres(x, p))
+        # sorted within each row's segment: one argsort of the distances offset by the row (they are
+        # far below 1e6 m)
+        order = np.argsort(D + 1e6 * self._segment[None, :], axis=1)
+        near = np.take_along_axis(order, np.broadcast_to(self._pick.ravel(), (D.shape[0], self._pick.size)), axis=1)
+        near = near.reshape(D.shape[0], len(self.pairs), SLOTS)  # T × rows × SLOTS ball-pair indexes
         local = self.balls.local
-        self._write(p, local[ia], local[ib], self._R[rows, near] * np.ones(near.shape))
+        self._write(p, local[self._I[near]], local[self._J[near]], self._R[near])
 
     def check(self, state: Any, x: np.ndarray, p: np.ndarray, tol: float) -> Optional[Shortfall]:
-        C = self.balls.world_centers(self._joint_vectors(x, p))
-        return self._shortfall(self._distances(C).min(axis=2), p, tol)
+        D = self._distances(self._centres(x, p))
+        return self._shortfall(np.minimum.reduceat(D, self._starts, axis=1), p, tol)
 
 
 class CloudSelection(_Rows):
@@ -241,7 +246,7 @@ class CloudSelection(_Rows):
             a = np.broadcast_to(local[self._B[:, 0]][None, :, None, :], (T, n, SLOTS, 3))
             self._write(p, a, np.full((T, n, SLOTS, 3), _FAR), np.zeros((T, n, SLOTS)))
             return
-        C = self.balls.world_centers(self._joint_vectors(x, p))
+        C = self._centres(x, p)
         d, idx = self._near(state, C, SLOTS)
         k = d.shape[2]
         # per row: its balls × k candidates, padded; the SLOTS nearest
@@ -266,7 +271,7 @@ class CloudSelection(_Rows):
     def check(self, state: dict, x: np.ndarray, p: np.ndarray, tol: float) -> Optional[Shortfall]:
         if state.get("tree") is None:
             return None
-        C = self.balls.world_centers(self._joint_vectors(x, p))
+        C = self._centres(x, p)
         d, _ = self._near(state, C, 1)
         dmin = np.stack([d[:, self._row_of_ball == r, 0].min(axis=1) for r in range(len(self.links))], axis=1)
         return self._shortfall(dmin, p, tol)

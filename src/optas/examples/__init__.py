@@ -26,6 +26,8 @@ EXAMPLES: Dict[str, str] = {
     "mixed_integer": "mixed-integer planner around a box (bonmin, big-M)",
     "pushing": "non-prehensile pushing with complementarity constraints, then arm tracking",
     "sphere_collision": "sphere collision avoidance for several links",
+    "collision_ik": "collision-free IK: the LWR's whole geometry clear of a table, a post and two spheres",
+    "collision_plan": "collision-free plans whose straight joint line would hit the post",
     "torque_control": "velocity-level IK controller, RNEA torques, PyBullet in torque mode",
     "minimum_time": "minimum-time plan with optimize_time=True",
 }

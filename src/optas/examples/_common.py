@@ -214,6 +214,58 @@ class Sim:
         for _ in range(n):
             self.pb.stepSimulation(physicsClientId=self.client)
 
+    def add_obstacle(self, obstacle) -> int:
+        """A static PyBullet body for an :mod:`optas.collision` obstacle with numbers (a box, a sphere or
+        a capsule, world frame, metres); returns its body id."""
+        from scipy.spatial.transform import Rotation
+
+        pb, kind = self.pb, obstacle.kind
+        orientation = [0.0, 0.0, 0.0, 1.0]
+        if kind == "box":
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=obstacle.numbers("half_extents").tolist(),
+                                            physicsClientId=self.client)
+            position = obstacle.numbers("position")
+            orientation = Rotation.from_matrix(obstacle.numbers("rotation")).as_quat().tolist()
+        elif kind == "sphere":
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=float(obstacle.numbers("radius")),
+                                            physicsClientId=self.client)
+            position = obstacle.numbers("position")
+        elif kind == "capsule":
+            p0, p1 = obstacle.numbers("p0"), obstacle.numbers("p1")
+            axis = p1 - p0
+            length = float(np.linalg.norm(axis))
+            shape = pb.createCollisionShape(pb.GEOM_CAPSULE, radius=float(obstacle.numbers("radius")),
+                                            height=length, physicsClientId=self.client)
+            position = 0.5 * (p0 + p1)
+            if length > 0:  # PyBullet's capsule lies along its z axis
+                orientation = Rotation.align_vectors([axis / length], [[0.0, 0.0, 1.0]])[0].as_quat().tolist()
+        else:
+            raise ValueError(f"Sim.add_obstacle: no PyBullet shape for a {kind} here")
+        return int(pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, basePosition=list(position),
+                                      baseOrientation=orientation, physicsClientId=self.client))
+
+    def link_index(self, link: str) -> int:
+        """PyBullet's index of a link (-1 for the base)."""
+        if link in self.links:
+            return self.links[link]
+        return -1
+
+    def clearance(self, links: Sequence[str], bodies: Sequence[int], pairs: Sequence[Tuple[str, str]] = (),
+                  reach: float = 1.0) -> float:
+        """The smallest signed distance (m, PyBullet's collision shapes of the URDF) of ``links`` to the
+        ``bodies`` and between the link ``pairs``, at the current joints; ``reach`` caps what is looked at."""
+        pb, best = self.pb, reach
+        for link in links:
+            for body in bodies:
+                for c in pb.getClosestPoints(self.body, body, reach, linkIndexA=self.link_index(link),
+                                             physicsClientId=self.client):
+                    best = min(best, c[8])
+        for a, b in pairs:
+            for c in pb.getClosestPoints(self.body, self.body, reach, linkIndexA=self.link_index(a),
+                                         linkIndexB=self.link_index(b), physicsClientId=self.client):
+                best = min(best, c[8])
+        return float(best)
+
     def close(self) -> None:
         """Disconnect and remove the temporary URDF."""
         self.pb.disconnect(self.client)
@@ -252,7 +304,7 @@ def show_result(name: str, view: dict, out: Optional[str], browser: bool, port: 
         print(f"[{name}] browser view on http://127.0.0.1:{port}/ (Ctrl-C to stop)")
     show_plan(view["robot"], view["Q"], view.get("t"), obstacles=view.get("obstacles"), paths=view.get("paths"),
               png=png, browser=browser, port=port, trace_link=view.get("trace_link"),
-              save=str(output_dir(name, out) / "plan.npz"))
+              save=str(output_dir(name, out) / "plan.npz"), geometry=view.get("geometry"))
     return png
 
 

@@ -29,6 +29,7 @@ class Choice:
         compile: generated C code is compiled (only where a C compiler exists).
         reason: the rule that decided, in words.
         rescue: the plugin that solves again, from the same seed, what ``plugin`` fails ("": none).
+        elastic: the penalty weight of elastic equalities (:mod:`optas.solvers.elastic`; 0: none).
     """
 
     plugin: str
@@ -37,9 +38,11 @@ class Choice:
     compile: bool = False
     reason: str = ""
     rescue: str = ""
+    elastic: float = 0.0
 
     def __str__(self) -> str:
-        how = ", fast path" + (", compiled" if self.compile else "") if self.fast else ""
+        how = (", elastic equalities" if self.elastic else "") + (
+            ", fast path" + (", compiled" if self.compile else "") if self.fast else "")
         then = f"; then {self.rescue} if {self.plugin} fails" if self.rescue else ""
         return f"{self.plugin}{how}: {self.reason}{then}"
 
@@ -57,6 +60,9 @@ class Shape:
             looked for only in an NLP of at least :data:`~optas.stage_functions.MIN_STEPS` steps, or of
             two with real-time iterations; 0 when there is none (or it was not looked for).
         real_time: the solver takes real-time iterations (``setup(..., real_time_iterations=k)``).
+        collision: the problem has rows added without curvature (the signed distances of
+            ``add_collision_avoidance``).
+        nonlinear_equalities: it has nonlinear equality rows (an IK target).
     """
 
     kind: str
@@ -66,6 +72,8 @@ class Shape:
     quadratic_cost: bool = False
     step_order: int = 0
     real_time: bool = False
+    collision: bool = False
+    nonlinear_equalities: bool = False
 
 
 def shape_of(opt: Optimization, real_time: bool = False) -> Shape:
@@ -78,7 +86,8 @@ def shape_of(opt: Optimization, real_time: bool = False) -> Shape:
         kind = "nlp"
     stages = max([slot.shape[1] for slot in opt.layout.x_aliases.values()] or [1])
     return Shape(kind, opt.nx, opt.ng, stages, bool(opt.is_cost_quadratic()),
-                 _step_order(opt, kind, stages, real_time), bool(real_time))
+                 _step_order(opt, kind, stages, real_time), bool(real_time), bool(opt.curvature_free_rows.any()),
+                 any(c.is_equality and not c.is_linear and c.bound_indexes is None for c in opt.constraints))
 
 
 def _step_order(opt: Optimization, kind: str, stages: int, real_time: bool = False) -> int:
@@ -145,6 +154,15 @@ FATROP_LONG = {"fatrop": {"tolerance": 1e-6, "mu_superlinear_decrease_power": 1.
 #: (codegen.nlpsol_from_library saves the set-up plugin), but a first use above 1000 steps would be long
 FATROP_MAX_STEPS = 1000
 
+#: elastic equalities' penalty weight for a collision IK (optas.solvers.elastic): on the LWR scene of the
+#: benchmarks (targets up to 1.7 m from the home seed) SQP over DAQP solved 25 of 50 targets from home
+#: without it, 44 with it (IPOPT, the rescue, the other 6), at a median of 2.2 ms a solve compiled
+COLLISION_ELASTIC = 10.0
+#: IPOPT on a plan with collision rows: the adaptive barrier update and IPOPT's acceptable tolerance
+#: (the answer's rows are checked to 1e-6 anyway): 0.81 s against 1.10 s a plan at T = 40 on the LWR scene,
+#: every plan solved; SQP over PIQP solved 4 of 5 (0.67 s), fatrop 2 and SQP over HPIPM 1
+IPOPT_COLLISION_PLAN = {"ipopt.mu_strategy": "adaptive", "ipopt.tol": 1e-6}
+
 #: (test, choice) rows, first match wins
 RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
     (lambda s: s.kind == "minlp",
@@ -157,6 +175,17 @@ RULES: Tuple[Tuple[Callable[[Shape], bool], Choice], ...] = (
      Choice("sqpmethod", SQP_RTI_STEPS, True, True, "real-time iterations on a trajectory of at most 600 "
                                                    "variables in step order: SQP over HPIPM (a Riccati "
                                                    "recursion over the steps)")),
+    (lambda s: s.collision and s.stages == 1 and s.nx <= 50 and s.nonlinear_equalities,
+     Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables with collision rows and nonlinear "
+                                                "equalities (a collision-free IK): SQP over DAQP with elastic "
+                                                "equalities, every step a feasible QP however far the seed",
+            rescue="ipopt", elastic=COLLISION_ELASTIC)),
+    (lambda s: s.collision and s.stages == 1 and s.nx <= 50,
+     Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables with collision rows: SQP over DAQP",
+            rescue="ipopt")),
+    (lambda s: s.collision,
+     Choice("ipopt", IPOPT_COLLISION_PLAN, True, False, "a plan with collision rows: IPOPT (adaptive barrier), "
+                                                        "interpreted (its functions compile for minutes)")),
     (lambda s: s.stages == 1 and s.nx <= 50,
      Choice("sqpmethod", SQP_SMALL, True, True, "an NLP of at most 50 variables: SQP over DAQP (eigen-reflect "
                                                 "convexification)")),
@@ -209,5 +238,6 @@ def choose(opt: Optimization, real_time_iterations: int = 0) -> Choice:
         if test(shape) and (qpsol is None or _qp_available(qpsol)):
             compiled = choice.compile and find_compiler() is not None
             reason = choice.reason + ("" if compiled or not choice.compile else " (no C compiler: interpreted)")
-            return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason, choice.rescue)
+            return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason, choice.rescue,
+                          choice.elastic)
     raise AssertionError("the last rule accepts every problem")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Union, cast
+from typing import Any, Callable, Dict, Mapping, Optional, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -23,6 +23,7 @@ from .casadi_options import (
     plugin_stats,
     without_unused_step_duals,
 )
+from .elastic import DEFAULT_PENALTY
 from .fast_path import _message
 from .staged import StepOrder, StepOrderedCall, reordered_nlp
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category, real_time_words
@@ -105,11 +106,16 @@ class CasADiSolver(Solver):
 
     #: SQP steps per solve (``setup(..., real_time_iterations=k)``); 0: every solve runs to convergence
     real_time_iterations: int = 0
+    # set by setup(): the problem's kind ("qp" or "nlp"), the plugin's options, and how to make it
+    _kind: str
+    _options: dict
+    _make_plugin: Callable[[dict], Any]
+    _make_sx_plugin: Callable[[dict], Any]
 
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
               feasibility_tol: Optional[float] = None, real_time_iterations: int = 0,
-              rescue: Union[str, bool, None] = None) -> "CasADiSolver":
+              rescue: Union[str, bool, None] = None, elastic: Union[bool, float, None] = None) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -156,6 +162,11 @@ class CasADiSolver(Solver):
                 up on the first failure, with the fast path where this solver has it. The status then
                 names both (``"Solve_Succeeded (ipopt, after fatrop: ...)"``). ``"auto"`` sets it
                 where its choice says so (:attr:`picked`); ``False``: none, not even auto's.
+            elastic: solve the problem with its nonlinear equality rows made elastic (slacks with an
+                exact ℓ1 penalty, ``True`` for ρ = 10 or a number for ρ; :mod:`optas.solvers.elastic`),
+                so every SQP step is a feasible QP however far the seed is from holding them; answers
+                are checked against the rows as stated. ``"auto"`` sets it where its choice says so;
+                ``False``: never.
         """
         self.picked = None
         self._step_order: Optional[StepOrder] = None
@@ -171,6 +182,7 @@ class CasADiSolver(Solver):
                                  if isinstance(real_time_iterations, (int, np.integer)) else 0)
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
             rescue = rescue if rescue is not None else (self.picked.rescue or None)
+            elastic = elastic if elastic is not None else (self.picked.elastic or None)
             solver_options = options_under(self.picked, dict(solver_options or {}))
         if rescue is False or rescue is True:  # False: none, not even auto's
             if rescue:
@@ -203,6 +215,12 @@ class CasADiSolver(Solver):
         self._lam_g = None
         self.num_backend_builds = getattr(self, "num_backend_builds", 0)
         is_mi = isinstance(self.opt, MixedIntegerNonlinearCostNonlinearConstrained)
+        self._elastic: Optional[CasADiSolver] = None
+        if elastic:
+            return self._setup_elastic(solver_name, solver_options, float(DEFAULT_PENALTY if elastic is True
+                                                                          else elastic),
+                                       fast=fast, compile=compile, real_time_iterations=real_time_iterations,
+                                       warm_start_duals=warm_start_duals)
         if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
             self._setup_qp(solver_name, options, is_mi)
         elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
@@ -246,9 +264,47 @@ class CasADiSolver(Solver):
         how += f", real-time iterations: {k} SQP step{'s' if k > 1 else ''} per solve" if k else ""
         how += f", steps: {self.stage_structure}" if self.stage_structure else ""
         how += f", compiled as {self.mapped_steps}" if self.mapped_steps else ""
+        if self._elastic is not None:
+            inner = self._elastic._fast
+            how += ", elastic equalities" + (", fast path" if inner is not None else "") + (
+                f", compiled ({inner.compiled})" if inner is not None and inner.compiled != "no" else "")
         how += f", then {self.rescue} if {self.solver_name} fails" if self.rescue else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
+
+    def _setup_elastic(self, name: str, solver_options: Optional[dict], penalty: float, **kw: Any) -> "CasADiSolver":
+        """Set up :attr:`_elastic`, a solver of the problem with its nonlinear equalities made elastic
+        (:mod:`optas.solvers.elastic`), whose answers this one checks against the rows as stated."""
+        from .elastic import elastic_problem, elastic_rows
+
+        if name not in NLP_PLUGINS and not _available("nlp", name):
+            raise ValueError(f"elastic=... is for NLP plugins; {name!r} is not one")
+        if not elastic_rows(self.opt):
+            raise ValueError("elastic=...: this problem has no nonlinear equality rows to make elastic")
+        inner = CasADiSolver(elastic_problem(self.opt, penalty), feasibility_tol=self.feasibility_tol)
+        self._elastic = inner.setup(name, solver_options, rescue=False, elastic=False, **kw)
+        self._kind, self._options = inner._kind, inner._options
+        self._make_plugin, self._make_sx_plugin = inner._make_plugin, inner._make_sx_plugin
+        self._bounds = self.opt.bounds_function()
+        self._fast = None
+        self._solver = None
+        self.num_backend_builds += 1
+        self._finish_setup()
+        return self
+
+    def _solve_elastic(self) -> np.ndarray:
+        """The elastic problem's answer from this seed (slacks from zero) at these parameters: its
+        ``x`` entries, with its report but not its verdict (the caller measures the rows as stated)."""
+        inner = self._elastic
+        assert inner is not None
+        nx = self.opt.nx
+        inner._x0[:nx], inner._x0[nx:] = self._x0, 0.0
+        inner._p[:] = self._p
+        x = np.asarray(inner._solve(), dtype=float).ravel()
+        report = inner._report
+        assert report is not None
+        self._report = report._replace(max_violation=None)  # of the elastic rows: measured again as stated
+        return cast(np.ndarray, x[:nx].copy())
 
     def _require(self, kind: str, name: str) -> None:
         if not _available(kind, name):
@@ -444,8 +500,8 @@ class CasADiSolver(Solver):
         """The answer of :attr:`rescue` from the same seed and parameters, after this plugin's failed
         ``first`` (its ``x``): the rescue's answer where it holds, else ``x``, with both reasons."""
         if self._rescue is None:
-            self._rescue = CasADiSolver(self.opt).setup(self.rescue, fast=self._fast is not None,
-                                                        feasibility_tol=self.feasibility_tol)
+            fast = self._fast is not None or (self._elastic is not None and self._elastic._fast is not None)
+            self._rescue = CasADiSolver(self.opt).setup(self.rescue, fast=fast, feasibility_tol=self.feasibility_tol)
         helper = self._rescue
         helper._x0[:], helper._p[:] = self._x0, self._p
         x_again = np.asarray(helper._solve(), dtype=float).ravel()
@@ -458,6 +514,8 @@ class CasADiSolver(Solver):
         return x
 
     def _solve_with_plugin(self) -> np.ndarray:
+        if self._elastic is not None:
+            return self._solve_elastic()
         if self._fast is not None:
             x, lam_x, lam_g, report = self._fast(self._x0, self._p, self._fast_lam_x, self._fast_lam_g)
             stats, name = report.stats, self.solver_name
