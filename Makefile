@@ -32,6 +32,7 @@ lint: $(STAMP)
 	$(BIN)/mypy src/optas
 
 bench: $(STAMP)
+	$(BIN)/pip install -q -e ".[bench]"
 	$(BIN)/python benchmarks/run.py
 
 # The documentation site, offline, into site/: every example is run (--quick) for its page's plots,

@@ -38,7 +38,7 @@ RESULTS = HERE / "results"
 PUB_VENV = HERE / ".venv-published"
 OURS_VENV = ROOT / ".venv"
 
-GROUPS = ("fig8", "tracik", "long_horizon", "mpc", "arm_mpc")
+GROUPS = ("fig8", "tracik", "long_horizon", "mpc", "arm_mpc", "collision")
 FIG8_SOLVERS = ("slsqp", "ipopt", "sqpmethod", "fast")
 LH_SOLVERS = ("ipopt",)  # the compiled fast path pays minutes of C compile for long horizons
 MPC_SOLVERS = ("ipopt", "sqpmethod", "fast")
@@ -170,6 +170,11 @@ def plan(args) -> list[dict]:
         # the real-time iteration over HPIPM and over qrqp, interleaved in one process
         jobs.append(dict(group="arm_mpc", key="arm_mpc_paired", impl="ours", script="arm_mpc_paired.py",
                          argv=["--cycles", str(args.arm_cycles or (20 if quick else 300))]))
+    if "collision" in only:  # issue 29: optas beside Drake (SNOPT, IPOPT) in one process, judged by coal
+        jobs.append(dict(group="collision", key="collision_ik", impl="ours", script="collision_ik.py",
+                         argv=["--quick"] if quick else [], warm_cache=True))
+        jobs.append(dict(group="collision", key="collision_plan", impl="ours", script="collision_plan.py",
+                         argv=["--quick"] if quick else []))
     return jobs
 
 
@@ -641,6 +646,21 @@ def report(jobs) -> str:
                          "end-effector distance to the target; clearance < 0: inside the sphere",
                          rows, ["arm MPC", "impl", "med ms", "p99 ms", "solved", "mean err mm", "min clear mm",
                                 "setup s", "configuration"]))
+    if keys_by_group.get("collision"):  # issue 29: optas beside Drake in one process, judged by coal
+        rows = []
+        ik = load("ours", "collision_ik")
+        if ik and ik.get("status") == "ok":
+            for impl, r in ik["summary"].items():
+                rows.append([f"IK: {impl}", f"{r['solved']}/{r['n']}", f"{r['median_ms']:.3f}", f"{r['p90_ms']:.2f}",
+                             f"{r['ratio_to_drake_snopt']:.3f}", f"{r['setup_s']:.2f}"])
+        plan = load("ours", "collision_plan")
+        if plan and plan.get("status") == "ok":
+            rows.append(["plan T=40: optas auto", f"{plan['passed']}/{plan['n']}", f"{plan['median_ms']:.0f}", "",
+                         "", f"{plan['build_setup_s']:.2f}"])
+        if rows:
+            sections.append(("collision (LWR among a table, a post and two spheres; margin 1 cm; passed = coal's "
+                             "exact check): ms per solve, ratio = / Drake + SNOPT's median (< 1: faster)", rows,
+                             ["case", "passed", "median ms", "p90 ms", "ratio", "setup s"]))
     targets = targets_rows()
     if targets:  # every issue-16 target this run measured, yes or NO (and the reference rows, "ref")
         sections.append(("issue 16 targets, measured in this run; 'ref': measured for reference, no target (fig-8 "

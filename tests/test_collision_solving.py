@@ -184,3 +184,37 @@ def test_problem_with_slots_pickles_and_batches_like_a_loop(lwr):
     for (ok, q, _), entry, success in zip(loop, batch, batch.success):
         assert ok == success
         np.testing.assert_allclose(np.asarray(entry["kuka_lwr/q"]).ravel(), q, atol=1e-9)
+
+
+def test_measured_state_mpc_keeps_clear_of_a_moving_ball(lwr):
+    """A controller fed its measured state: the arm holds its pose while a ball drifts into it. Every
+    cycle's plan keeps the arm clear from the first step the controller can change (step 0 is the
+    measurement: its rows are not the solver's to hold), and every cycle solves."""
+    _, geometry = lwr
+    rob = optas.RobotModel(urdf_filename=optas.robots.path("kuka_lwr"), time_derivs=[0, 1])
+    name, T = rob.get_name(), 6
+    b = optas.OptimizationBuilder(T=T, robots=[rob])
+    qc, centre = b.add_parameter("qc", 7), b.add_parameter("centre", 3)
+    b.initial_configuration(name, qc)
+    b.integrate_model_states(name, time_deriv=1, dt=0.05)
+    b.enforce_model_limits(name, time_deriv=0)
+    b.enforce_model_limits(name, time_deriv=1)
+    Q, dQ = b.get_model_states(name), b.get_model_states(name, time_deriv=1)
+    b.add_cost_term("hold", optas.sumsqr(Q - optas.repmat(optas.DM(scene.HOME), 1, T)))
+    b.add_cost_term("smooth", 1e-2 * optas.sumsqr(dQ))
+    b.add_collision_avoidance(name, [Sphere("ball", centre, 0.06)], margin=0.01, self_collision=False,
+                              geometry=robot_geometry(rob))
+    solver = optas.CasADiSolver(b.build()).setup("auto")
+    fk = rob.get_global_link_position_function("end_effector_ball")
+    tip = np.asarray(fk(scene.HOME)).ravel()
+    d = robot_geometry(rob).distance_function([Sphere("ball", optas.SX.sym("c", 3), 0.06)])
+    q, plan = scene.HOME.copy(), None
+    for k in range(25):
+        c = tip + np.array([0.0, 0.25 - 0.012 * k, 0.0])  # from the side, through the home tip
+        solver.reset_initial_seed({f"{name}/q": np.tile(q[:, None], (1, T)) if plan is None else plan})
+        solver.reset_parameters({"qc": q, "centre": c})
+        plan = np.asarray(solver.solve()[f"{name}/q"])
+        assert solver.did_solve(), (k, solver.status)
+        for t in range(1, T):
+            assert float(np.asarray(d(plan[:, t], c)).min()) >= 0.01 - 1e-6
+        q = plan[:, 1]  # the next measurement: where the controller went

@@ -72,6 +72,11 @@ def optas_solver(robot, obstacles, how: str):
 
 
 def drake_solver(urdf_path: str, obstacles, solver_name: str, always_pairs):
+    try:
+        import pydrake  # noqa: F401
+    except ImportError:
+        raise SystemExit("the collision IK's peer is Drake: pip install drake (or pip install -e '.[bench]', "
+                         "which make bench does)") from None
     from pydrake.geometry import Box as DBox, CollisionFilterDeclaration, GeometrySet, Sphere as DSphere
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.multibody.inverse_kinematics import InverseKinematics

@@ -160,6 +160,9 @@ class Threads(Engine):
         twins = _Twins(job.solver, self.workers - 1)
         free: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
         for solver in [job.solver, *(twins.get() if self.workers > 1 else [])]:
+            # built here, on one thread: CasADi's symbolic construction (plugin loading, nlpsol) is not
+            # thread-safe, and two threads building their maps at once crashed the interpreter
+            serial_native(solver)
             free.put(solver)
         progress = threading.Lock()
         accept = _one_at_a_time(job.accept)

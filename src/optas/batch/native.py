@@ -27,6 +27,7 @@ are run that way (:func:`thread_safety`).
 from __future__ import annotations
 
 import contextlib
+import threading
 from typing import TYPE_CHECKING, Any, ContextManager, Dict, NamedTuple, Optional
 
 import casadi as cs
@@ -99,11 +100,16 @@ def serial_native(solver: Any) -> Optional["NativeBatch"]:
     answers in a map are not known to equal its own: :func:`thread_safety`)."""
     if thread_safety(solver) is not None:
         return None
-    native = getattr(solver, "_serial_native", None)
-    if native is None or not native.is_for(solver):
-        native = NativeBatch(solver, 1, "serial")
-        solver._serial_native = native
+    with _BUILDING:
+        native = getattr(solver, "_serial_native", None)
+        if native is None or not native.is_for(solver):
+            native = NativeBatch(solver, 1, "serial")
+            solver._serial_native = native
     return native
+
+
+#: one symbolic build at a time: CasADi's expression graph and plugin loader are not thread-safe
+_BUILDING = threading.RLock()
 
 
 class NativeBatch:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional, Sequence
 import casadi as cs
 
 from .points import Points
-from .selected_pairs import SLOT_SIZE, SLOTS, CloudSelection, SelfPairSelection, slot_row
+from .selected_pairs import CLOUD_SLOTS, SLOT_SIZE, SLOTS, CloudSelection, SelfPairSelection, slot_row
 
 if TYPE_CHECKING:
     from .robot_geometry import RobotGeometry
@@ -65,7 +65,7 @@ def collision_blocks(geometry: "RobotGeometry", Q: cs.SX, obstacles: Sequence, m
 
     for cloud in clouds:
         label = f"{prefix}/{cloud.name}/slots"
-        slots = new_parameter(label, SLOT_SIZE * SLOTS, len(chosen) * steps)
+        slots = new_parameter(label, SLOT_SIZE * CLOUD_SLOTS, len(chosen) * steps)
         cloud_sel = CloudSelection(geometry, chosen, Q, margin, slots, label, cloud)
         rows = [[slot_row(pose(t, link), None, slots[:, t * len(chosen) + r], geometry.smoothing)
                  for t in range(steps)] for r, link in enumerate(chosen)]

@@ -28,6 +28,9 @@ if TYPE_CHECKING:
 #: time (the Jacobian of the rows 40k instead of 64k instructions); what they miss, the check after the
 #: solve catches
 SLOTS = 2
+#: (ball, point) pairs per row and step against a point cloud: a cloud's nearest points move along a link
+#: as the link moves, so a row keeps more of them than a pair of links does
+CLOUD_SLOTS = 6
 #: parameters per slot: a ball centre in its link's frame (3), the other's (3), their radii's sum
 SLOT_SIZE = 7
 #: where an empty slot's second ball goes (m): far from anything, so it never decides a row
@@ -186,6 +189,7 @@ class CloudSelection(_Rows):
         super().__init__(balls, Q, margin, slot_param, [f"{link} to point cloud {obstacle.name}" for link in links],
                          len(links))
         self.what = f"point cloud {obstacle.name!r}"
+        self.slots = CLOUD_SLOTS
         self._label = label
         self.name = obstacle.name
         self.point_radius = float(obstacle.radius)
@@ -243,22 +247,22 @@ class CloudSelection(_Rows):
         T, n = self.steps, len(self.links)
         local = self.balls.local
         if state.get("tree") is None:  # no points: every slot a far point
-            a = np.broadcast_to(local[self._B[:, 0]][None, :, None, :], (T, n, SLOTS, 3))
-            self._write(p, a, np.full((T, n, SLOTS, 3), _FAR), np.zeros((T, n, SLOTS)))
+            a = np.broadcast_to(local[self._B[:, 0]][None, :, None, :], (T, n, self.slots, 3))
+            self._write(p, a, np.full((T, n, self.slots, 3), _FAR), np.zeros((T, n, self.slots)))
             return
         C = self._centres(x, p)
-        d, idx = self._near(state, C, SLOTS)
+        d, idx = self._near(state, C, self.slots)
         k = d.shape[2]
-        # per row: its balls × k candidates, padded; the SLOTS nearest
+        # per row: its balls × k candidates, padded; the self.slots nearest
         ball_pos = np.full(self._B.shape, -1)
         for r in range(n):
             ball_pos[r, ~self._pad[r]] = np.flatnonzero(self._row_of_ball == r)
         cand_d = np.where(self._pad[None, :, :, None], np.inf, d[:, np.maximum(ball_pos, 0)])  # T × n × M × k
         flat = cand_d.reshape(T, n, -1)
-        m = min(SLOTS, flat.shape[2])
+        m = min(self.slots, flat.shape[2])
         pick = np.argpartition(flat, m - 1, axis=2)[..., :m]
-        if m < SLOTS:
-            pick = np.concatenate([pick, np.repeat(pick[..., :1], SLOTS - m, axis=2)], axis=2)
+        if m < self.slots:
+            pick = np.concatenate([pick, np.repeat(pick[..., :1], self.slots - m, axis=2)], axis=2)
         which_ball, which_k = np.divmod(pick, k)
         rows = np.arange(n)[None, :, None]
         ball = self._B[rows, which_ball]
