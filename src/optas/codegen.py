@@ -11,6 +11,16 @@ is never needed for correctness.
 The cache lives in ``$OPTAS_CACHE_DIR`` or ``~/.cache/optas``. Problem functions
 are compiled for this CPU (``-march=native`` where the compiler takes it), so
 the cache key includes the CPU's identity.
+
+Anyone who can write to the cache could plant a library under a name they
+computed, so the cache is treated like ssh's keys: optas makes it (and any
+missing parent) with mode 0700 and writes every file 0600, through a temporary
+name and an atomic ``os.replace``; it loads nothing from a directory another
+user owns or others may write to (:class:`~optas.exceptions.UnsafeCacheError`
+from :func:`cache_dir`; the compile paths warn once with
+:class:`~optas.exceptions.UnsafeCacheWarning` and run interpreted), and a file
+in the cache that is not the user's or that others may write to is treated as
+absent (built again and replaced).
 """
 
 from __future__ import annotations
@@ -22,14 +32,17 @@ import os
 import platform
 import re
 import shutil
+import stat
 import subprocess
 import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, Optional, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Set, Tuple
 
 import casadi as cs
+
+from .exceptions import UnsafeCacheError, UnsafeCacheWarning
 
 DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
 NATIVE_FLAG = "-march=native"
@@ -67,11 +80,94 @@ def inline_math_helpers(source: str) -> str:
 
 
 def cache_dir() -> Path:
-    """Directory of compiled functions (created on demand)."""
+    """Directory of compiled functions, created (mode 0700) on demand.
+
+    Raises :class:`~optas.exceptions.UnsafeCacheError` when another user owns it or its group or
+    others may write to it (not checked where there is no ``os.getuid``: Windows).
+    """
     root = os.environ.get("OPTAS_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "optas")
     path = Path(root)
-    path.mkdir(parents=True, exist_ok=True)
+    missing = []
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        missing.append(parent)
+        parent = parent.parent
+    for directory in reversed(missing):
+        try:
+            directory.mkdir(mode=0o700)
+        except FileExistsError:  # made meanwhile by another process; checked below like any other
+            pass
+    check_private_dir(path)
     return path
+
+
+def check_private_dir(path: Path) -> None:
+    """Raise :class:`~optas.exceptions.UnsafeCacheError` unless ``path`` is a directory of this user's
+    that neither its group nor others may write to."""
+    if not hasattr(os, "getuid"):  # Windows: no uid, and its mode bits do not say who may write
+        return
+    info = os.stat(path)
+    uid, mode = os.getuid(), stat.S_IMODE(info.st_mode)
+    if not stat.S_ISDIR(info.st_mode):
+        raise UnsafeCacheError(f"optas: the compile cache {path} is not a directory; set OPTAS_CACHE_DIR "
+                               "to a directory of your own")
+    if info.st_uid != uid:
+        raise UnsafeCacheError(
+            f"optas: the compile cache {path} is owned by uid {info.st_uid}, not by you (uid {uid}), so its "
+            "libraries are not loaded; set OPTAS_CACHE_DIR to a directory of your own")
+    if mode & 0o022:
+        raise UnsafeCacheError(
+            f"optas: the compile cache {path} is group- or world-writable (mode {oct(mode)}), so anyone could "
+            f"plant a library there and its libraries are not loaded; run `chmod 700 {path}` or set "
+            "OPTAS_CACHE_DIR to a private directory")
+
+
+def _private_dir(path: Path) -> bool:
+    try:
+        check_private_dir(path)
+    except (UnsafeCacheError, FileNotFoundError):
+        return False
+    return True
+
+
+def _private_file(path: Path) -> bool:
+    """``path`` is a regular file of this user's that neither its group nor others may write to."""
+    try:
+        info = os.lstat(path)  # a symbolic link is not followed: it counts as absent
+    except OSError:
+        return False
+    if not stat.S_ISREG(info.st_mode):
+        return False
+    return not hasattr(os, "getuid") or (info.st_uid == os.getuid() and not info.st_mode & 0o022)
+
+
+def write_private(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` (mode 0600) through a temporary name in its directory, atomically:
+    readers see the old file or the whole new one, never a part, and never a file others may write."""
+    descriptor, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as out:
+            out.write(data)
+        os.replace(partial, path)
+    except BaseException:
+        Path(partial).unlink(missing_ok=True)
+        raise
+
+
+#: the unsafe-cache warnings given in this process (each once: a setup compiles several libraries)
+_WARNED: Set[str] = set()
+
+
+def _usable_cache_dir() -> Optional[Path]:
+    """:func:`cache_dir`, or ``None`` (warned once per message) when it is unsafe: compiled code is
+    never needed for correctness, so the caller runs interpreted."""
+    try:
+        return cache_dir()
+    except UnsafeCacheError as error:
+        if str(error) not in _WARNED:
+            _WARNED.add(str(error))
+            warnings.warn(f"{error}; running interpreted", UnsafeCacheWarning, stacklevel=4)
+        return None
 
 
 def find_compiler() -> Optional[str]:
@@ -150,6 +246,11 @@ def function_hash(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: S
     return h.hexdigest()[:20]
 
 
+def library_name(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: Sequence[str] = ()) -> str:
+    """File name, in :func:`cache_dir`, of ``f``'s library (what :func:`compile_function` loads)."""
+    return f"{f.name()}_{function_hash(f, flags, extra)}.so"
+
+
 def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
                    verbose: bool, patch: Optional[Callable[[str], str]] = None,
                    libraries: Sequence[str] = (), write_source: Optional[Callable[[str], None]] = None
@@ -165,9 +266,13 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
         warnings.warn(f"optas: no C compiler found (set CC or install gcc); running {stem!r} interpreted",
                       RuntimeWarning, stacklevel=3)
         return None
-    library = cache_dir() / f"{stem}_{key}.so"
-    if library.exists():
+    directory = _usable_cache_dir()
+    if directory is None:
+        return None
+    library = directory / f"{stem}_{key}.so"
+    if _private_file(library):
         return library
+    # absent, or writable by others (or not this user's): built again and replaced, never loaded
     with tempfile.TemporaryDirectory(prefix="optas_cg_") as tmp:
         source = f"{stem}_{key}.c"
         cwd = os.getcwd()
@@ -192,10 +297,7 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
             warnings.warn(f"optas: compiling {stem!r} failed ({result.stderr.strip()[:300]}); running it "
                           "interpreted", RuntimeWarning, stacklevel=3)
             return None
-        # Atomic publish so two processes compiling the same function never see half a file.
-        tmp_target = library.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(partial, tmp_target)
-        os.replace(tmp_target, library)
+        write_private(library, partial.read_bytes())
         if verbose:
             print(f"optas: compiled {stem!r} -> {library}")
     return library
@@ -232,7 +334,8 @@ def compiled_c_source(stem: str, source: str, flags: Sequence[str] = ()) -> Opti
         Path(filename).write_text(source)
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # "compiling ... failed": the caller falls back
+        # "compiling ... failed": the caller falls back (an UnsafeCacheWarning still shows)
+        warnings.simplefilter("ignore", RuntimeWarning)
         return _build_library([], h.hexdigest()[:20], stem, all_flags, False, write_source=write)
 
 
@@ -376,18 +479,24 @@ def nlpsol_from_library(plugin: str, library: Path, options: dict) -> cs.Functio
         return cs.nlpsol("optas_nlp", plugin, str(library), options)
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     saved = library.with_name(f"{library.stem}_{plugin}_{key}.casadi")
-    if saved.exists():
+    # a serialized solver names the libraries it loads: read only from a private directory
+    if _private_file(saved) and _private_dir(saved.parent):
         try:
             return cs.Function.load(str(saved))
         except RuntimeError:
             pass  # made again below, and saved over
     f = cs.nlpsol("optas_nlp", plugin, str(library), options)
-    partial = saved.with_name(f"{saved.name}.{os.getpid()}.partial")  # readers never see half a file
+    # CasADi writes the file itself: into a 0600 temporary of ours, moved into place whole
+    partial: Optional[Path] = None
     try:
+        descriptor, name = tempfile.mkstemp(prefix=f".{saved.name}.", suffix=".partial", dir=saved.parent)
+        os.close(descriptor)
+        partial = Path(name)
         f.save(str(partial))
         os.replace(partial, saved)
     except (RuntimeError, OSError):
-        partial.unlink(missing_ok=True)
+        if partial is not None:
+            partial.unlink(missing_ok=True)
     return f
 
 

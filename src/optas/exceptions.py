@@ -119,3 +119,20 @@ class InputTypeError(OptasError, TypeError, AssertionError):
     Also an ``AssertionError``, which is what the published package raises
     there, so scripts that catch that keep working.
     """
+
+
+class UnsafeCacheError(NotAllowedError):
+    """A cache of compiled code (``$OPTAS_CACHE_DIR``) that another user owns or others may write to.
+
+    optas loads native code from it by names anyone can compute, so it is used only when it is as
+    private as ssh wants a user's keys. The compile paths do not raise it: they warn
+    (:class:`UnsafeCacheWarning`) and run interpreted.
+    """
+
+
+class UnsafeCacheWarning(UserWarning):
+    """Compiled code not used because its cache is unsafe (see :class:`UnsafeCacheError`).
+
+    A ``UserWarning``, not a ``RuntimeWarning``: the compile paths turn their own RuntimeWarnings
+    (a failed compile) into a quiet fall-back, and this one must reach the user.
+    """

@@ -384,7 +384,7 @@ class CasADiSolver(Solver):
         :data:`~optas.stage_functions.MIN_STEPS` steps or without a compiler); in step order when the
         plugin sees it so (``layout``). A cached library is found from the flat problem, without
         mapping its steps again; what it was made of is kept beside it (:attr:`mapped_steps`)."""
-        from ..codegen import compiled_dependencies
+        from ..codegen import compiled_dependencies, write_private
         from ..stage_functions import STAGING, staged_nlp, worth_staging
 
         found = layout
@@ -411,7 +411,7 @@ class CasADiSolver(Solver):
         about = library.with_suffix(".json")
         if "staged" in made:
             staged = made["staged"]
-            about.write_text(json.dumps({"kinds": staged.kinds, "steps": staged.steps}))
+            write_private(about, json.dumps({"kinds": staged.kinds, "steps": staged.steps}).encode())
         known = json.loads(about.read_text()) if about.exists() else None
         self.mapped_steps = (f"{known['kinds']} step function{'s' if known['kinds'] != 1 else ''} mapped over "
                              f"{known['steps']} steps" if known else "mapped step functions")
