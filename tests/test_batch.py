@@ -145,8 +145,8 @@ def test_bad_batch_input_names_the_entry_and_the_label():
         solver.solve_batch([{"a": 1.0}, {"a": [1.0, 2.0]}], engine="serial")
     with pytest.raises(optas.exceptions.UnknownNameError, match="entry 0: unknown parameter 'b'"):
         solver.solve_batch([{"b": 1.0}], engine="serial")
-    with pytest.raises(optas.exceptions.NonFiniteValueError, match="entry 2"):
-        solver.solve_batch({"a": [1.0, 2.0, np.nan]}, engine="serial")
+    nan = solver.solve_batch({"a": [1.0, 2.0, np.nan]}, engine="serial")  # a failed entry, as solve() fails it
+    assert nan.success.tolist() == [True, True, False] and "'a': entry [0,0] is nan" in nan.status[2]
     with pytest.raises(ValueError, match="unknown engine 'gpu'"):
         solver.solve_batch({"a": [1.0]}, engine="gpu")
 

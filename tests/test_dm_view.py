@@ -178,7 +178,7 @@ def test_a_dm_of_the_wrong_shape_or_with_nan_is_refused_in_words():
         solver.reset_parameters({"t": optas.DM(np.ones((2, 3)))})
     bad = np.ones((3, 2))
     bad[1, 1] = np.nan
-    with pytest.raises(optas.exceptions.NonFiniteValueError, match=r"'t': entry \[1,1\] is nan"):
+    with pytest.warns(RuntimeWarning, match=r"'t': entry \[1,1\] is nan"):
         solver.reset_parameters({"v": optas.DM([1.0, 2.0, 3.0, 4.0]), "t": optas.DM(bad)})
     assert np.isfinite(solver._p).all()  # the refused value is not kept
     with pytest.warns(RuntimeWarning, match=r"parameter 'v' entry \[3,0\] is inf; no expression"):

@@ -196,8 +196,10 @@ def test_infeasible_problem_reports_failure_then_recovers(name):
 @pytest.mark.parametrize("name", ["osqp", "slsqp", "casadi-ipopt"])
 def test_non_finite_parameters_and_seeds_name_the_entry(name):
     solver = MAKERS[name](controller_problem())
-    with pytest.raises(NonFiniteValueError, match=r"'c'.*entry \[1,0\] is nan"):
+    with pytest.warns(RuntimeWarning, match=r"'c'.*entry \[1,0\] is nan"):
         solver.reset_parameters({"c": [0.0, np.nan, 0.0]})
+    solver.solve()  # a failed solve that names the entry, whatever the backend
+    assert not solver.did_solve() and "'c': entry [1,0] is nan" in solver.status.status
     with pytest.raises(NonFiniteValueError, match=r"'x'.*entry \[0,0\] is inf"):
         solver.reset_initial_seed({"x": [np.inf, 0.0, 0.0]})
     solver.reset_parameters(controller_params(0))  # still usable

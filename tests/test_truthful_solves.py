@@ -6,6 +6,8 @@ References are analytic optima and independent NumPy checks of the returned poin
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as cs
 import numpy as np
 import pytest
@@ -486,13 +488,68 @@ def test_a_non_finite_value_of_an_unused_parameter_warns_once_and_the_solve_goes
         solver.reset_parameters({"goal": [1.0, 2.0], "release_time": np.nan})
     np.testing.assert_allclose(solver.solve()["m/y"].full().ravel(), [1.0, 2.0], atol=1e-8)
     assert solver.did_solve()
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once per label: the second time is quiet
         solver.reset_parameters({"goal": [1.0, 2.0], "release_time": np.nan})
-    with pytest.raises(NonFiniteValueError, match=r"'goal': entry \[1,0\] is inf; a parameter the problem uses"):
+    with pytest.warns(RuntimeWarning, match=r"'goal': entry \[1,0\] is inf; a parameter the problem uses"):
         solver.reset_parameters({"goal": [1.0, np.inf]})
+    solver.solve()
+    assert not solver.did_solve()
+
+
+def nan_launch_problem(error_on_fail=False):
+    """A throwing planner's release: the ball at speed ``v`` from height ``h`` lands at ``goal`` (the
+    published package's users compute ``v`` as a square root, and a NaN where it does not exist)."""
+    b = optas.OptimizationBuilder(1, tasks=optas.TaskModel("m", 2))
+    y = b.get_model_state("m", 0)
+    v = b.add_parameter("launch_speed")
+    b.add_cost_term("c", optas.sumsqr(y - optas.vertcat(v, 2.0 * v)))
+    b.add_bound_inequality_constraint("box", -10.0, y, 10.0)
+    return optas.CasADiSolver(b.build(), error_on_fail=error_on_fail).setup("ipopt")
+
+
+def test_a_nan_in_a_used_parameter_fails_the_solve_in_words_and_the_script_goes_on():
+    solver = nan_launch_problem()
+    solver.reset_initial_seed({"m/y": [0.5, -0.5]})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with np.errstate(invalid="ignore"):
+            solver.reset_parameters({"launch_speed": np.sqrt(-1.0)})
+        out = solver.solve()
+        solver.reset_parameters({"launch_speed": np.nan})  # warned once per label, not every cycle
+    assert [str(w.message) for w in caught] == [
+        "optas: parameter 'launch_speed': entry [0,0] is nan; a parameter the problem uses must be finite; "
+        "solve() fails until it is reset"]
+    assert not solver.did_solve()
+    assert solver.status.failure == "non-finite parameter"
+    assert solver.status.result == "seed"
+    assert "'launch_speed': entry [0,0] is nan" in solver.status.status
+    np.testing.assert_array_equal(out["m/y"].full().ravel(), [0.5, -0.5])  # the seed, untouched
+    assert solver.stats()["return_status"] == solver.status.status
+    solver.reset_parameters({"launch_speed": 1.5})  # the next cycle solves, with nothing left over
+    np.testing.assert_allclose(solver.solve()["m/y"].full().ravel(), [1.5, 3.0], atol=1e-7)
+    assert solver.did_solve()
+
+
+def test_a_nan_in_a_used_parameter_raises_at_the_mistake_with_error_on_fail():
+    solver = nan_launch_problem(error_on_fail=True)
+    with pytest.raises(NonFiniteValueError, match=r"'launch_speed': entry \[0,0\] is inf"):
+        solver.reset_parameters({"launch_speed": np.inf})
+    with pytest.raises(SolveError, match="non-finite parameter: 'launch_speed'"):
+        solver.solve()  # caught and solved anyway: still not a solve
+
+
+def test_a_batch_entry_with_a_nan_parameter_fails_as_its_solve_fails():
+    solver = nan_launch_problem()
+    speeds = np.array([1.0, np.nan, 2.0])
+    result = solver.solve_batch({"launch_speed": speeds}, engine="serial")
+    assert result.success.tolist() == [True, False, True]
+    solver.reset_initial_seed({})
+    with pytest.warns(RuntimeWarning):
+        solver.reset_parameters({"launch_speed": np.nan})
+    solver.solve()
+    assert result.status[1] == solver.status.status
+    np.testing.assert_allclose(result.stack("m/y")[[0, 2]], [[1.0, 2.0], [2.0, 4.0]], atol=1e-7)
 
 
 def test_a_backend_written_for_the_published_package_is_judged_like_the_others():

@@ -40,7 +40,8 @@ def solve_batch(solver: Any, params: Any, seeds: Any = None, *, engine: Any = "a
     if multistart < 0:
         raise ValueError(f"multistart must be ≥ 0, got {multistart}")
     n = batch_size(params)
-    P = stack(solver, params, n, parameters=True)
+    refused: Dict[int, str] = {}  # entries whose parameters cannot be solved, in words
+    P = stack(solver, params, n, parameters=True, refused=refused)
     X0 = stack(solver, seeds, n, parameters=False)
     eng, owned = make_engine(engine, solver)
     try:
@@ -70,13 +71,16 @@ def solve_batch(solver: Any, params: Any, seeds: Any = None, *, engine: Any = "a
     finally:
         if owned:
             eng.close()
-    return _assemble(solver, P, results, n, {
+    return _assemble(solver, P, X0, refused, results, n, {
         "engine": eng.name, "workers": eng.workers, "chunk_size": size, "chunks": len(chunks),
         "retries": retries, "wall_time": wall, "solves_per_s": n / wall if wall > 0 else float("inf"),
         "multistart": int(multistart)})
 
 
-def _assemble(solver: Any, P: np.ndarray, results: List[Any], n: int, stats: dict) -> BatchResult:
+def _assemble(solver: Any, P: np.ndarray, X0: np.ndarray, refused: Dict[int, str], results: List[Any], n: int,
+              stats: dict) -> BatchResult:
+    """The chunks' answers in input order; a ``refused`` entry (a non-finite parameter) failed as
+    ``solve()`` fails it: the seed, not solved."""
     x = np.empty((n, solver.opt.nx))
     success = np.zeros(n, dtype=bool)
     iterations = np.full(n, -1, dtype=int)
@@ -94,6 +98,9 @@ def _assemble(solver: Any, P: np.ndarray, results: List[Any], n: int, stats: dic
         restarts += r.restarts
         if r.worker:
             builds[r.worker] = builds.get(r.worker, 0) + r.built
+    for i, text in refused.items():  # solved as zeros by the engine; the answer is the seed, as solve() gives
+        x[i], success[i], iterations[i], violation[i] = X0[i], False, -1, np.inf
+        status[i] = f"non-finite parameter: {text}; not solved"
     stats.update(builds_per_worker=builds, restarts=restarts, solved=int(success.sum()))
     return BatchResult(solver.opt.layout, x, P, success, status, iterations, violation, stats)
 

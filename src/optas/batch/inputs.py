@@ -8,12 +8,13 @@ Two spellings are accepted, for parameters and seeds alike:
   ``{"kuka/q": array (N, 7)}``, ``{"R": array (N, 3, 3)}``.
 
 Every key, shape and value is checked as the reset methods check them, with
-the entry's index in the message.
+the entry's index in the message; a NaN or inf in a parameter the problem uses
+fails that entry, as it fails ``solve()`` after ``reset_parameters``.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Dict, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -39,9 +40,20 @@ def batch_size(params: Batch) -> int:
     return len(params)
 
 
-def stack(solver: Solver, values: Optional[Batch], n: int, parameters: bool) -> np.ndarray:
+def stack(solver: Solver, values: Optional[Batch], n: int, parameters: bool,
+          refused: Optional[Dict[int, str]] = None) -> np.ndarray:
     """``n × size`` rows of stacked ``p`` (``parameters``) or ``x`` for ``values`` (``None``: the
-    solver's current values on every row)."""
+    solver's current values on every row).
+
+    ``refused``: where non-finite values the problem uses are recorded (entry → what is wrong, the
+    value left zero) instead of raising, as ``reset_parameters`` records them for ``solve()``."""
+    refuse = refused is None
+
+    def write(i: int, target: np.ndarray, entry: Mapping[str, object]) -> None:
+        texts = solver._write_dict(target, entry, parameters, refuse)
+        if texts and refused is not None:
+            refused[i] = "; ".join([refused[i], *texts] if i in refused else texts)
+
     size = solver.opt.np if parameters else solver.opt.nx
     if values is None:
         current = solver._p if parameters else solver._x0
@@ -52,7 +64,7 @@ def stack(solver: Solver, values: Optional[Batch], n: int, parameters: bool) -> 
         out = np.zeros((n, size))
         for i, entry in enumerate(values):
             try:
-                solver._write_dict(out[i], entry, parameters)
+                write(i, out[i], entry)
             except (KeyError, ValueError, TypeError) as e:
                 raise type(e)(f"entry {i}: {e}") from None
         return out
@@ -69,7 +81,7 @@ def stack(solver: Solver, values: Optional[Batch], n: int, parameters: bool) -> 
             continue
         for i in range(n):  # the reset methods' checks, entry by entry (unknown keys, shapes, NaN rules)
             try:
-                solver._write_dict(out[i], {key: a[i]}, parameters)
+                write(i, out[i], {key: a[i]})
             except (KeyError, ValueError, TypeError) as e:
                 raise type(e)(f"entry {i}: {e}") from None
     return out

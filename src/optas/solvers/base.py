@@ -119,6 +119,9 @@ class Solver(abc.ABC):
         self._report: Optional[BackendReport] = None
         self._status: Optional[SolveStatus] = None
         self._warned_unused: set = set()
+        self._warned_non_finite: set = set()
+        #: why the current parameters cannot be solved ("'goal' entry [1,0] is nan; ..."), or None
+        self._non_finite_parameters: Optional[str] = None
         self._conflict_check = self._make_conflict_check()
         self._violation_check: Optional[BufferedFunction] = None
         self._is_setup = False
@@ -211,8 +214,10 @@ class Solver(abc.ABC):
             return None
         return int(target.ctypes.data)
 
-    def _check_non_finite(self, slot: Slot, key: str, flat: np.ndarray, parameters: bool) -> None:
-        """Refuse NaN/inf where the problem uses the value; warn once per label where nothing does."""
+    def _check_non_finite(self, slot: Slot, key: str, flat: np.ndarray, parameters: bool,
+                          refuse: bool = True) -> Optional[str]:
+        """Refuse NaN/inf where the problem uses the value (raise, or with ``refuse=False`` return what is
+        wrong in words); warn once per label where nothing uses it (``None``: the value is kept)."""
         bad = np.flatnonzero(~np.isfinite(flat))
         m = slot.shape[0]
         if parameters:
@@ -223,12 +228,14 @@ class Solver(abc.ABC):
                     k = int(bad[0])
                     warnings.warn(f"optas: parameter {key!r} entry [{k % m},{k // m}] is {flat[k]}; no expression "
                                   "of the problem uses it, so it is passed on unused", RuntimeWarning, stacklevel=4)
-                return
+                return None
             bad = bad[used]
         k = int(bad[0])
         what = "parameter" if parameters else "seed"
-        raise NonFiniteValueError(f"{key!r}: entry [{k % m},{k // m}] is {flat[k]}; a {what} the problem uses "
-                                  "must be finite")
+        text = f"{key!r}: entry [{k % m},{k // m}] is {flat[k]}; a {what} the problem uses must be finite"
+        if refuse:
+            raise NonFiniteValueError(text)
+        return text
 
     def reset_initial_seed(self, x0: Dict[str, object]) -> None:
         """Set the initial guess by decision-variable label (model state names accepted); missing labels are zero."""
@@ -237,8 +244,16 @@ class Solver(abc.ABC):
 
     def reset_parameters(self, p: Dict[str, object]) -> None:
         """Set the parameters by label; missing labels are zero (a point cloud's: the points its
-        obstacle was made with)."""
+        obstacle was made with).
+
+        A NaN or inf in a parameter the problem uses is not an exception (the published package
+        passes it on, and its scripts go on after the failed solve): it warns once per label, and
+        the next :meth:`solve` fails without running, returns the seed and names the entry in
+        :attr:`status`. With ``error_on_fail`` it raises
+        :class:`~optas.exceptions.NonFiniteValueError` here, at the mistake.
+        """
         self._p[:] = 0.0
+        self._non_finite_parameters = None
         if self._selected_inputs:
             p = dict(p or {})
             for rows, state in self._selected:
@@ -246,10 +261,25 @@ class Solver(abc.ABC):
             for label in [k for k in p if k in self._selected_inputs]:
                 rows, state = self._selected_inputs[label]
                 rows.set_input(state, label, p.pop(label))
-        self._write_dict(self._p, p, parameters=True)
+        refused = self._write_dict(self._p, p, parameters=True, refuse=False)
+        if refused:
+            self._non_finite_parameters = "; ".join(refused)  # kept when raising: a caught error solves nothing
+            if self.error_on_fail:
+                raise NonFiniteValueError(self._non_finite_parameters)
+            for text in refused:
+                label = text.split(":")[0]
+                if label not in self._warned_non_finite:  # once per label: a control loop is not flooded
+                    self._warned_non_finite.add(label)
+                    warnings.warn(f"optas: parameter {text}; solve() fails until it is reset", RuntimeWarning,
+                                  stacklevel=2)
 
-    def _write_dict(self, target: np.ndarray, values: Optional[Mapping[str, object]], parameters: bool) -> None:
-        """Write ``values`` (label → array) into the stacked ``target`` (x or p), checking every key."""
+    def _write_dict(self, target: np.ndarray, values: Optional[Mapping[str, object]], parameters: bool,
+                    refuse: bool = True) -> List[str]:
+        """Write ``values`` (label → array) into the stacked ``target`` (x or p), checking every key.
+
+        A non-finite value the problem uses raises; with ``refuse=False`` it is left zero and what is
+        wrong is returned in words, one text per label (empty: all values written)."""
+        refused: List[str] = []
         layout = self.layout
         written = []
         for key, value in (values or {}).items():
@@ -272,8 +302,12 @@ class Solver(abc.ABC):
                 if not np.isfinite(flat).all():
                     bad = flat.copy()
                     flat[:] = 0.0  # as reset_* left it: a refused value is not kept
-                    self._check_non_finite(slot, key, bad, parameters)
-                    flat[:] = bad  # allowed (an unused parameter): kept
+                    text = self._check_non_finite(slot, key, bad, parameters, refuse)
+                    if text is None:
+                        flat[:] = bad  # allowed (an unused parameter): kept
+                    else:
+                        refused.append(text)
+        return refused
 
     # ------------------------------------------------------------------ results
 
@@ -299,9 +333,14 @@ class Solver(abc.ABC):
             self._status.expire()
         self._report = None
         conflicts: list = []
-        conflict = self._conflict_check() if self._conflict_check is not None else 0.0
         x: np.ndarray
-        if conflict > self.feasibility_tol:
+        refused = self._non_finite_parameters
+        conflict = self._conflict_check() if self._conflict_check is not None and refused is None else 0.0
+        if refused is not None:  # nothing to solve: no backend ever sees the NaN
+            x = self._x0.copy()
+            report = BackendReport(False, None, {}, SEED, max_violation=math.inf,
+                                   failure=f"non-finite parameter: {refused}; not solved")
+        elif conflict > self.feasibility_tol:
             x = self._x0.copy()
             conflicts = self.opt.describe_bounds_conflicts(self._p, self.feasibility_tol)
             report = BackendReport(False, None, {}, SEED, failure=_conflict_text(conflicts, conflict))
