@@ -17,6 +17,19 @@ from .spatialmath import pi  # noqa: F401  (CasADi's pi is the same number)
 from .linalg import det  # noqa: F401  (same value as casadi.det, smaller SX graphs)
 from .models import Model, RobotModel, TaskModel  # noqa: F401
 from .utils import clip, deg2rad, rad2deg  # noqa: F401
+from .solvers.batch_hook import install_batch_runner as _install_batch_runner
+
+
+def _solve_batch(solver, params, seeds=None, **options):
+    """``solver.solve_batch``: :mod:`optas.batch` imports the solvers, so a solver cannot import it;
+    this package, above both, hands it to them, loaded on first use (``import optas`` stays light)."""
+    from .batch import solve_batch
+
+    return solve_batch(solver, params, seeds, **options)
+
+
+_install_batch_runner(_solve_batch)
+del _install_batch_runner, _solve_batch
 
 _LAZY = {
     "OptimizationBuilder": ("builder", "OptimizationBuilder"),

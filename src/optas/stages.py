@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Dict, List, NamedTuple, Tuple
 import casadi as cs
 import numpy as np
 
-if TYPE_CHECKING:  # the problem imports nothing from here at run time
+if TYPE_CHECKING:  # for the annotations only: the problem imports this module (Optimization.stage_layout)
     from .optimization import Optimization
 
 

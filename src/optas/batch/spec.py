@@ -1,10 +1,9 @@
-"""A solver described, not pickled: what a batch worker needs to build the same solver once.
+"""What a batch worker needs to build a solver once: the spec it is sent, and the solvers it keeps.
 
-A live backend (a CasADi plugin with its memory, an OSQP object, a compiled
-library loaded by path) does not travel between processes. A
-:class:`SolverSpec` does: the built problem (which pickles, see
-:meth:`optas.optimization.Optimization.__reduce__`), the solver class, and the
-arguments its constructor and ``setup`` were given. A worker keeps the solvers
+A live backend does not travel between processes; a
+:class:`~optas.solvers.spec.SolverSpec` does (the solver layer defines it, as
+:meth:`Solver.spec <optas.solvers.base.Solver.spec>` makes it; it is
+re-exported here and as ``optas.batch.SolverSpec``). A worker keeps the solvers
 it built by the spec's digest (:func:`worker_solver`), so it builds each once
 and reuses it for every chunk; compiled code comes from the worker's own disk
 cache (keyed by problem hash and CPU).
@@ -16,43 +15,15 @@ import hashlib
 import os
 import pickle
 import threading
-from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Tuple
+
+from ..solvers.spec import SolverSpec
 
 #: solvers built in this process, by spec digest and thread (a worker keeps them warm between chunks;
 #: a worker of several threads, as Dask's can be, never shares a solver's memory between two of them)
 _BUILT: Dict[Tuple[str, int], object] = {}
 #: how many solvers this process built, by digest (reported in a batch's stats)
 _BUILDS: Dict[str, int] = {}
-
-
-@dataclass(frozen=True)
-class SolverSpec:
-    """A solver class, its problem and the arguments to make and set it up again.
-
-    Attributes:
-        cls: the solver class (``optas.CasADiSolver``, ...).
-        problem: the built problem.
-        init: keyword arguments of the constructor (``error_on_fail``, ``feasibility_tol``).
-        setup_args, setup_kwargs: the arguments ``setup`` was called with.
-    """
-
-    cls: type
-    problem: object
-    init: Dict = field(default_factory=dict)
-    setup_args: Tuple = ()
-    setup_kwargs: Dict = field(default_factory=dict)
-
-    def build(self) -> Any:
-        """A new solver from this spec, set up (never raising on a failed solve: a batch reports per entry)."""
-        solver = self.cls(self.problem, **self.init)
-        solver.setup(*self.setup_args, **self.setup_kwargs)
-        solver.error_on_fail = False
-        return solver
-
-    def to_bytes(self) -> bytes:
-        """The spec pickled (the problem's CasADi expressions in one shared context)."""
-        return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def digest_of(data: bytes) -> str:

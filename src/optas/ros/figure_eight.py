@@ -23,7 +23,7 @@ Configuration (YAML, all optional): ``hz``, ``urdf`` (file, used when no
 from __future__ import annotations
 
 import math
-from typing import Any, List, Optional, Sequence, Union, cast
+from typing import Any, Dict, List, Optional, Sequence, Union, cast
 
 import numpy as np
 
@@ -55,15 +55,19 @@ class FigureEightController(ROSController):
 
     def setup_solver(self):
         """Build the QP once and set up ``CasADiSolver``."""
-        import optas
+        import casadi as cs
+
+        from ..builder import OptimizationBuilder
+        from ..models.robot import RobotModel
+        from ..solvers.casadi_solver import CasADiSolver
 
         cfg = self.config
         if self.urdf_string:
-            robot = optas.RobotModel(urdf_string=self.urdf_string)
+            robot = RobotModel(urdf_string=self.urdf_string)
         else:
             from .simulator import default_urdf
 
-            robot = optas.RobotModel(urdf_filename=cfg.get("urdf", default_urdf()))
+            robot = RobotModel(urdf_filename=cfg.get("urdf", default_urdf()))
         self.robot = robot
         self.name = robot.get_name()
         self.joint_names = list(robot.actuated_joint_names)
@@ -71,24 +75,24 @@ class FigureEightController(ROSController):
         self.period = float(cfg.get("period", 6.0))
         self.amplitude = [float(a) for a in cfg.get("amplitude", [0.15, 0.08])]
 
-        builder = optas.OptimizationBuilder(T=1, robots=[robot])
+        builder = OptimizationBuilder(T=1, robots=[robot])
         q = builder.get_model_state(self.name, 0)
         qc = builder.add_parameter("qc", robot.ndof)
         target = builder.add_parameter("target", 3)
         p = robot.get_global_link_position(self.end_effector, qc)
         J = robot.get_global_link_linear_jacobian(self.end_effector, qc)
         w = float(cfg.get("weight", 100.0))
-        builder.add_cost_term("track", w * optas.sumsqr(p + J @ (q - qc) - target))
-        builder.add_cost_term("smooth", optas.sumsqr(q - qc))
+        builder.add_cost_term("track", w * cs.sumsqr(p + J @ (q - qc) - target))
+        builder.add_cost_term("smooth", cs.sumsqr(q - qc))
         builder.enforce_model_limits(self.name)
         dq_max = float(cfg.get("velocity_fraction", 0.5)) * self.dt * \
             np.asarray(robot.velocity_actuated_joint_limits, dtype=float).flatten()
         builder.add_bound_inequality_constraint("step", -dq_max, q - qc, dq_max)
         self._fk = robot.get_global_link_position_function(self.end_effector)
         solver_name = cfg.get("solver", "qrqp")
-        options = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
-                   "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}}}.get(solver_name, {})
-        return optas.CasADiSolver(builder.build()).setup(solver_name, options)
+        quiet: Dict[str, dict] = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+                                  "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}}}
+        return CasADiSolver(builder.build()).setup(solver_name, quiet.get(solver_name, {}))
 
     def is_ready(self) -> bool:
         """True once every joint of the robot has a position from ``joint_states``."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable, Dict, Tuple
 
 from ..codegen import find_compiler
+from .casadi_options import merge_under, plugin_available
 
 if TYPE_CHECKING:
     from ..optimization import Optimization
@@ -213,8 +214,6 @@ def options_under(choice: Choice, user: Dict) -> Dict:
     """The options ``setup("auto", user)`` creates ``choice``'s plugin with: the user's over the
     rule's, one level down; a QP plugin of the user's own gets none of the rule's settings for its
     QP plugin (DAQP's tolerances, HPIPM's mode)."""
-    from .casadi_options import merge_under
-
     rule = {k: (dict(v) if isinstance(v, dict) else v) for k, v in choice.options.items()}
     theirs = user.get("qpsol")
     if theirs is not None and theirs != rule.get("qpsol"):
@@ -223,9 +222,7 @@ def options_under(choice: Choice, user: Dict) -> Dict:
 
 
 def _qp_available(name: str) -> bool:
-    from .casadi_solver import _available
-
-    return _available("qp", name)
+    return plugin_available("qp", name)
 
 
 def choose(opt: Optimization, real_time_iterations: int = 0) -> Choice:

@@ -41,6 +41,8 @@ from ..optimization import ConstraintCheck, Optimization, Violation
 from ..selected_rows import MAX_ROUNDS
 from ._dm import DMView, dense_head, dense_values, native_dm_copy
 from ._numeric import BufferedFunction
+from .batch_hook import batch_runner
+from .spec import SolverSpec
 from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, SolveStatus, failure_category
 
 #: conflicts named in a status text (the rest are counted; all are in ``status.conflicts``)
@@ -401,17 +403,13 @@ class Solver(abc.ABC):
             :class:`optas.batch.BatchResult`: N result dicts in input order, with ``success``,
             ``status``, ``iterations``, ``max_violation``, ``stack(label)`` and ``stats``.
         """
-        from ..batch import solve_batch
+        return batch_runner()(self, params, seeds, engine=engine, chunk_size=chunk_size, multistart=multistart,
+                              progress=progress, seed=seed, accept=accept)
 
-        return solve_batch(self, params, seeds, engine=engine, chunk_size=chunk_size, multistart=multistart,
-                           progress=progress, seed=seed, accept=accept)
-
-    def spec(self):
+    def spec(self) -> SolverSpec:
         """A small, picklable description of this solver (the problem, the constructor's and
         ``setup``'s arguments) from which :meth:`optas.batch.SolverSpec.build` makes the same solver
         in another process; the live backend is never pickled."""
-        from ..batch.spec import SolverSpec
-
         if not self._is_setup or not hasattr(self, "_setup_call"):
             raise RuntimeError(f"{type(self).__name__}.spec() needs a solver that has been set up")
         args, kwargs = self._setup_call

@@ -151,6 +151,14 @@ def _no_status_text(plugin: str, stats: Mapping) -> str:
     return f"{plugin} stopped without a status: {where}"
 
 
+def plugin_available(kind: str, name: str) -> bool:
+    """Whether CasADi has the ``kind`` (``"nlp"`` or ``"qp"``) plugin ``name`` here (loadable now)."""
+    try:
+        return bool(cs.has_nlpsol(name) if kind == "nlp" else cs.has_conic(name))
+    except Exception:  # a plugin whose library fails to load is as missing as one never built
+        return False
+
+
 def merge_under(defaults: dict, user: dict) -> dict:
     """``user`` over ``defaults``: the user's values win; dict values are merged one level down."""
     out = dict(defaults)

@@ -19,6 +19,7 @@ from .casadi_options import (
     check_fatrop_options,
     check_hpipm_options,
     native_stdout_silenced,
+    plugin_available,
     plugin_options,
     plugin_stats,
     without_unused_step_duals,
@@ -52,13 +53,6 @@ _INSTALL_HINTS = {
     "gurobi": "install Gurobi and set GUROBI_VERSION (e.g. 110) with libgurobi on LD_LIBRARY_PATH",
     "cplex": "install CPLEX and set CPLEX_VERSION with libcplex on LD_LIBRARY_PATH",
 }
-
-
-def _available(kind: str, name: str) -> bool:
-    try:
-        return bool(cs.has_nlpsol(name) if kind == "nlp" else cs.has_conic(name))
-    except Exception:
-        return False
 
 
 def _takes_steps(plugin: str, user: Mapping) -> bool:
@@ -97,8 +91,8 @@ def _real_time_steps(given_k: Any, plugin: str, user_options: Mapping, picked: A
 
 def available_plugins() -> dict:
     """Installed CasADi plugins: ``{"nlp": [...], "qp": [...]}``."""
-    return {"nlp": [p for p in NLP_PLUGINS if _available("nlp", p)],
-            "qp": [p for p in QP_PLUGINS if _available("qp", p)]}
+    return {"nlp": [p for p in NLP_PLUGINS if plugin_available("nlp", p)],
+            "qp": [p for p in QP_PLUGINS if plugin_available("qp", p)]}
 
 
 class CasADiSolver(Solver):
@@ -204,7 +198,7 @@ class CasADiSolver(Solver):
             if self.real_time_iterations == 1 and not warm_start_duals:
                 options = without_unused_step_duals(options, user)
         self.solver_name = solver_name
-        if rescue is not None and not (rescue in NLP_PLUGINS or _available("nlp", rescue)):
+        if rescue is not None and not (rescue in NLP_PLUGINS or plugin_available("nlp", rescue)):
             raise UnknownSolverError(f"rescue={rescue!r} is not an NLP plugin; installed: "
                                      f"{', '.join(available_plugins()['nlp'])}")
         #: the plugin that solves again what this one fails (``setup(rescue=...)``)
@@ -221,9 +215,9 @@ class CasADiSolver(Solver):
                                                                           else elastic),
                                        fast=fast, compile=compile, real_time_iterations=real_time_iterations,
                                        warm_start_duals=warm_start_duals)
-        if solver_name in QP_PLUGINS or (_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
+        if solver_name in QP_PLUGINS or (plugin_available("qp", solver_name) and solver_name not in NLP_PLUGINS):
             self._setup_qp(solver_name, options, is_mi)
-        elif solver_name in NLP_PLUGINS or _available("nlp", solver_name):
+        elif solver_name in NLP_PLUGINS or plugin_available("nlp", solver_name):
             self._setup_nlp(solver_name, options, is_mi, compile=bool(compile) and bool(fast),
                             staged=_takes_steps(solver_name, user))
         else:
@@ -277,7 +271,7 @@ class CasADiSolver(Solver):
         (:mod:`optas.solvers.elastic`), whose answers this one checks against the rows as stated."""
         from .elastic import elastic_problem, elastic_rows
 
-        if name not in NLP_PLUGINS and not _available("nlp", name):
+        if name not in NLP_PLUGINS and not plugin_available("nlp", name):
             raise ValueError(f"elastic=... is for NLP plugins; {name!r} is not one")
         if not elastic_rows(self.opt):
             raise ValueError("elastic=...: this problem has no nonlinear equality rows to make elastic")
@@ -307,7 +301,7 @@ class CasADiSolver(Solver):
         return cast(np.ndarray, x[:nx].copy())
 
     def _require(self, kind: str, name: str) -> None:
-        if not _available(kind, name):
+        if not plugin_available(kind, name):
             hint = _INSTALL_HINTS.get(name, "it is not part of this CasADi build")
             raise SolverNotAvailableError(f"CasADi plugin {name!r} is not installed here: {hint}")
 
@@ -452,7 +446,7 @@ class CasADiSolver(Solver):
         if reason is None and is_mi:
             capable = MIXED_INTEGER_LP if H_is_zero else MIXED_INTEGER_QP
             if name not in capable:
-                installed = [n for n in capable if _available("qp", n)]
+                installed = [n for n in capable if plugin_available("qp", n)]
                 reason = (f"QP plugin {name!r} cannot take the integer variables of this mixed-integer "
                           f"{'LP' if H_is_zero else 'QP'}; use 'bonmin'"
                           + (f" or {', '.join(map(repr, installed))}" if installed else "")
