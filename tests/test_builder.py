@@ -214,8 +214,13 @@ def test_equalities_stay_equalities_in_every_form():
     assert opt.is_equality_row.all()
     pv = RNG.normal(size=3)
     lbx, ubx, lbg, ubg = _f(opt.bounds_function(), pv)
-    np.testing.assert_array_equal(lbg, ubg)
-    np.testing.assert_allclose(lbg.ravel(), [pv[0], pv[1], pv[2], 0.0])
+    # red_lin fixes x, so no decision can change a row (optas.bounds): they are left out of the NLP and
+    # checked at the answer against their own bounds, lb = ub
+    assert opt.measured_rows.all()
+    assert np.all(lbg == -np.inf) and np.all(ubg == np.inf)
+    short, _ = (np.asarray(v).ravel() for v in opt.fixed_rows_function()(pv, pv))
+    np.testing.assert_allclose(short, np.abs([pv[1], pv[2] ** 2 + pv[0] - pv[1], pv[2] ** 2 + pv[0] - pv[2],
+                                              np.sum((np.sin(pv) - pv) ** 2)]), rtol=1e-12)
     np.testing.assert_array_equal(lbx.ravel(), pv)
     np.testing.assert_array_equal(ubx.ravel(), pv)
     # the published containers: equalities as g − b = 0, one row each

@@ -188,8 +188,10 @@ def test_problem_with_slots_pickles_and_batches_like_a_loop(lwr):
 
 def test_measured_state_mpc_keeps_clear_of_a_moving_ball(lwr):
     """A controller fed its measured state: the arm holds its pose while a ball drifts into it. Every
-    cycle's plan keeps the arm clear from the first step the controller can change (step 0 is the
-    measurement: its rows are not the solver's to hold), and every cycle solves."""
+    cycle's plan keeps the arm clear from the first step the controller can change; step 0 is the
+    measurement, whose rows no decision can change: a cycle whose measurement is within the margin
+    (by the exact distance of the same balls) fails by name and still returns that plan, and every
+    other cycle solves."""
     _, geometry = lwr
     rob = optas.RobotModel(urdf_filename=optas.robots.path("kuka_lwr"), time_derivs=[0, 1])
     name, T = rob.get_name(), 6
@@ -208,13 +210,20 @@ def test_measured_state_mpc_keeps_clear_of_a_moving_ball(lwr):
     fk = rob.get_global_link_position_function("end_effector_ball")
     tip = np.asarray(fk(scene.HOME)).ravel()
     d = robot_geometry(rob).distance_function([Sphere("ball", optas.SX.sym("c", 3), 0.06)])
-    q, plan = scene.HOME.copy(), None
+    q, plan, broken = scene.HOME.copy(), None, 0
     for k in range(25):
         c = tip + np.array([0.0, 0.25 - 0.012 * k, 0.0])  # from the side, through the home tip
         solver.reset_initial_seed({f"{name}/q": np.tile(q[:, None], (1, T)) if plan is None else plan})
         solver.reset_parameters({"qc": q, "centre": c})
         plan = np.asarray(solver.solve()[f"{name}/q"])
-        assert solver.did_solve(), (k, solver.status)
+        measured = float(np.asarray(d(q, c)).min())
+        if measured < 0.01 - 1e-6:
+            broken += 1
+            assert not solver.did_solve() and solver.status.failure == "broken by the measurement", (k, solver.status)
+            assert solver.status.result == "solution of the rest" and "ball[0]" in solver.status.status
+        else:
+            assert solver.did_solve(), (k, solver.status)
         for t in range(1, T):
             assert float(np.asarray(d(plan[:, t], c)).min()) >= 0.01 - 1e-6
         q = plan[:, 1]  # the next measurement: where the controller went
+    assert 0 < broken < 25  # both kinds of cycle were met

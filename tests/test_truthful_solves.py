@@ -346,7 +346,7 @@ def test_a_measured_initial_state_outside_its_limits_is_the_first_node_and_the_p
     assert plan[1] == pytest.approx(1.15 - 0.2, abs=1e-6)  # as fast as the velocity limit allows
 
 
-def test_a_row_of_the_measured_state_alone_is_not_enforced_and_later_ones_are():
+def test_a_row_of_the_measured_state_alone_is_left_out_and_named_when_broken_and_later_ones_hold():
     pm = optas.TaskModel("pm", 2, time_derivs=[0, 1], dlim={1: ([-1.0, -1.0], [1.0, 1.0])})
     b = optas.OptimizationBuilder(T=4, tasks=pm, derivs_align=True)
     y0 = b.add_parameter("y0", 2)
@@ -362,7 +362,10 @@ def test_a_row_of_the_measured_state_alone_is_not_enforced_and_later_ones_are():
     solver = optas.CasADiSolver(opt).setup("ipopt")
     solver.reset_parameters({"y0": [0.45, 0.0]})  # the measurement drifted 5 cm into the disc
     plan = solver.solve()["pm/y"].full()
-    assert solver.did_solve(), solver.status
+    assert not solver.did_solve()  # not solved: a row is broken, though by nothing the solver could change
+    assert solver.status.status == ("broken by the measurement: avoid[0] by 0.0475; no decision can change it; "
+                                    "the plan solves the rest")  # 0.5² − 0.45²
+    assert solver.status.result == "solution of the rest"
     np.testing.assert_allclose(plan[:, 0], [0.45, 0.0])
     assert np.all(np.linalg.norm(plan[:, 1:], axis=0) >= 0.5 - 1e-6)  # out of the disc from t = 1 on
 

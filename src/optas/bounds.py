@@ -22,10 +22,14 @@ The rules, which hold for every backend:
 3. A block marked ``overrides_limits`` (``initial_configuration``: the
    measured state of a controller) is exempt from the limits at its entries;
    the limits hold from the next time step on. Likewise a general row that
-   depends on nothing but such entries (an obstacle row at the initial node)
-   is not enforced: no decision can change it, and a measurement that drifted
-   into a safety margin would otherwise make every solve of the cycle
-   infeasible (:attr:`StandardBounds.measured_rows`).
+   depends on nothing but fixed entries is not part of the problem: entries
+   fixed by a bound, or by a linear equality row whose other entries are fixed
+   (the integration row ``x₁ = x₀ + dt·v₀`` fixes ``x₁`` when ``x₀`` and
+   ``v₀`` are measured). No decision can change such a row (an obstacle row
+   at the measured state, or at the step the measurement fixes), and a
+   measurement that drifted into a safety margin would otherwise make every
+   solve of the cycle infeasible; the solver checks it at each answer
+   instead and names it when it is broken (:attr:`StandardBounds.measured_rows`).
 4. An entry fixed twice must get one value (within the tolerance); a lower
    limit above an upper one, or a general row with ``lbg > ubg``, is a
    conflict of the same kind (the upper side is raised to the lower one so
@@ -38,6 +42,7 @@ problem is built, and only parameter-dependent entries cost symbolic terms.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union, cast
 
@@ -99,8 +104,9 @@ class StandardBounds:
         bounded: bool mask of the entries of ``x`` that have bounds.
         conflict: SX scalar ≥ 0 of the parameters: the largest scaled disagreement (0 when none).
         conflict_is_constant: True when ``conflict`` does not depend on the parameters.
-        measured_rows: bool per row of ``g``: True where the row depends only on measured
-            entries (fixed by a block that overrides limits); such rows get infinite bounds.
+        measured_rows: bool per row of ``g``: True where the row depends only on fixed entries
+            (see the module docstring; the rows that fix entries are not among them); such rows get
+            infinite bounds, and the solver checks them against their own at each answer.
     """
 
     def __init__(self, constraints: Sequence, rows: Sequence, x: cs.SX, entry_name: Callable[[int], str]):
@@ -162,7 +168,7 @@ class StandardBounds:
         self.lbx, self.ubx = lbx, ubx
         measured = np.zeros(nx, dtype=bool)
         measured[list(fixed)] = True
-        self.measured_rows = self._measured_rows(x, measured & exempt)
+        self.measured_rows = self._measured_rows(x, measured)
         self.lbg, self.ubg, worst = self._row_bounds(worst, terms)
         if terms:
             self.conflict = cs.mmax(cs.vertcat(cs.SX(max(worst, 0.0)), *terms))
@@ -170,16 +176,57 @@ class StandardBounds:
             self.conflict = cs.SX(max(worst, 0.0))
         self.conflict_is_constant = bool(self.conflict.is_constant())
 
-    def _measured_rows(self, x: cs.SX, measured: np.ndarray) -> np.ndarray:
-        """Rows of ``g`` that depend on no decision variable but ``measured`` ones."""
+    def _measured_rows(self, x: cs.SX, fixed: np.ndarray) -> np.ndarray:
+        """Rows of ``g`` that depend on no decision variable but ``fixed`` ones and on the entries the
+        linear equality rows fix from them, one after the other (the fixing rows themselves excluded)."""
         ng = sum(c.size for c in self._rows)
-        if not measured.any() or not ng:
+        if not ng:
             return np.zeros(ng, dtype=bool)
-        free = np.flatnonzero(~measured).tolist()
-        if not free:
-            return np.ones(ng, dtype=bool)
         g = cs.vertcat(*(c.g for c in self._rows))
-        return ~np.asarray(cs.which_depends(g, x[free], 1, True), dtype=bool)
+        sp = cs.jacobian_sparsity(g, x)
+        row_ptr, cols = (np.asarray(a, dtype=np.int64) for a in sp.get_crs())
+        col_ptr, rows_of = (np.asarray(a, dtype=np.int64) for a in sp.get_ccs())
+        fixed = fixed.copy()
+        unfixed = np.add.reduceat(~fixed[cols], row_ptr[:-1]) if cols.size else np.zeros(ng, dtype=np.int64)
+        unfixed[row_ptr[:-1] == row_ptr[1:]] = 0  # reduceat reads the next row's first entry for an empty row
+        unfixed = unfixed.astype(np.int64)
+        coefficient = self._fixing_coefficients(x, ng)
+        used = np.zeros(ng, dtype=bool)
+        queue = [r for r in coefficient if unfixed[r] == 1]
+        while queue:
+            r = queue.pop()
+            if used[r] or unfixed[r] != 1:
+                continue
+            j = int(next(c for c in cols[row_ptr[r]:row_ptr[r + 1]] if not fixed[c]))
+            if not coefficient[r](j):  # a coefficient that may be zero (a parameter) fixes nothing
+                continue
+            used[r], fixed[j] = True, True
+            for r2 in rows_of[col_ptr[j]:col_ptr[j + 1]].tolist():
+                unfixed[r2] -= 1
+                if unfixed[r2] == 1 and r2 in coefficient:
+                    queue.append(r2)
+        return (unfixed == 0) & ~used
+
+    def _fixing_coefficients(self, x: cs.SX, ng: int) -> Dict[int, Callable[[int], bool]]:
+        """Row of ``g`` → ``j ↦`` True when the row is a linear equality whose coefficient of ``x[j]``
+        is a nonzero number (so the row fixes ``x[j]`` once its other entries are fixed). A block's
+        Jacobian is made when one of its rows is first asked (most problems ask none)."""
+        out: Dict[int, Callable[[int], bool]] = {}
+        jacobians: Dict[int, cs.SX] = {}
+
+        def nonzero_number(j: int, block: int, r: int) -> bool:
+            if block not in jacobians:
+                jacobians[block] = cs.jacobian(self._rows[block].g, x)
+            a = jacobians[block][r, j]
+            return bool(a.is_constant() and float(cs.evalf(a)) != 0.0)
+
+        k = 0
+        for b, c in enumerate(self._rows):
+            if c.is_equality and c.is_linear:
+                for r in range(c.size):
+                    out[k + r] = functools.partial(nonzero_number, block=b, r=r)
+            k += c.size
+        return out
 
     def _row_bounds(self, worst: float, terms: List[cs.SX]) -> Tuple[cs.SX, cs.SX, float]:
         """``lbg``, ``ubg`` of the general rows, with ``ubg`` raised where a lower bound could pass it."""

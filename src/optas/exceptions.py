@@ -97,6 +97,20 @@ class InfeasibleError(SolveError):
         self.conflicts = list(conflicts)
 
 
+class MeasurementBrokeRowError(SolveError):
+    """A solve whose answer holds every row it can change, while a row that no decision can change
+    (one that depends only on parameters and on variables they fix, such as the measured state and
+    the step the dynamics fix from it) is broken.
+
+    Attributes:
+        rows: ``(row name, amount)`` of each broken row (amount in the row's own units, > 0).
+    """
+
+    def __init__(self, message: str, status=None, solver=None, rows=()):
+        super().__init__(message, status, solver)
+        self.rows = list(rows)
+
+
 class NonFiniteValueError(OptasError, ValueError):
     """A seed or parameter value that is NaN or infinite where the problem uses it."""
 

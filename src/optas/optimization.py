@@ -256,6 +256,25 @@ class Optimization:
         return self._bounds.measured_rows
 
     @property
+    def fixed_rows(self) -> np.ndarray:
+        """Indexes of the rows of ``g`` that no decision can change (:attr:`measured_rows`)."""
+        return cast(np.ndarray, self._cached("fixed_rows", lambda: np.flatnonzero(self.measured_rows)))
+
+    def fixed_rows_function(self) -> cs.Function:
+        """``(x, p) →`` (each row of :attr:`fixed_rows` below its lower bound or above its upper,
+        in the row's units: ``> 0`` where broken; the same divided by ``max(1, |value|)``), with the
+        rows' own bounds (the problem's are infinite there)."""
+        def make() -> cs.Function:
+            idx = self.fixed_rows.tolist()
+            g = self.g[idx]
+            lb = cs.vertcat(*(c.lb for c in self._rows))[idx]
+            ub = cs.vertcat(*(c.ub for c in self._rows))[idx]
+            short = cs.fmax(lb - g, g - ub)
+            return cs.Function("fixed_rows", [self.x, self.p], [short, short / cs.fmax(1.0, cs.fabs(g))],
+                               ["x", "p"], ["short", "scaled"])
+        return self._cached("fixed_rows_function", make)
+
+    @property
     def bounds_conflict(self) -> cs.SX:
         """``p →`` the largest disagreement between fixed values, limits and row bounds, scaled by
         ``max(1, |value|)`` (SX scalar, 0 when none; see :mod:`optas.bounds`)."""

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Callable, List, NamedTuple, Optional
 
 import numpy as np
 
-from ..solvers.status import real_time_words
+from ..solvers.status import real_time_words, rest_solved_words
 
 if TYPE_CHECKING:
     from ..solvers.base import Solver
@@ -80,6 +80,7 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
             success[i], status[i] = True, steps if real_time[i] else words
             if real_time[i] and k == 1:  # one step exactly: it did not converge at the seed
                 iterations[i] = 1
+        _check_fixed_rows(solver, P, x, np.flatnonzero(confirmed), success, status)
         todo = np.flatnonzero(~confirmed)  # the plugin's own words for the rest
         if not alone:
             for i in todo:
@@ -92,6 +93,23 @@ def solve_entries(solver: Solver, P: np.ndarray, X0: np.ndarray, native: Optiona
             status[i] = f"not accepted by {getattr(accept, '__name__', 'accept')}: {status[i]}"
         success &= ~rejected
     return ChunkResult(0, x, success, status, iterations, violation)
+
+
+def _check_fixed_rows(solver: Solver, P: np.ndarray, x: np.ndarray, entries: np.ndarray, success: np.ndarray,
+                      status: List[str]) -> None:
+    """Fail the map-confirmed ``entries`` whose rows fixed by the measurement are broken, in the words
+    ``solve()`` uses (the map holds the problem's rows only: those are left out of it)."""
+    if solver._fixed_rows_check is None or not entries.size:
+        return
+    p_before = solver._p.copy()
+    try:
+        for i in entries.tolist():
+            solver._p[:] = P[i]
+            broken = solver._measurement_breaks(x[i])
+            if broken is not None:
+                success[i], status[i] = False, rest_solved_words(broken[0])
+    finally:
+        solver._p[:] = p_before
 
 
 def _solve_alone(solver: Solver, P: np.ndarray, X0: np.ndarray, entries: np.ndarray,

@@ -35,13 +35,21 @@ from typing import Callable, Dict, List, Mapping, Optional, Tuple, cast
 import casadi as cs
 import numpy as np
 
-from ..exceptions import InfeasibleError, NonFiniteValueError, ProblemTypeError, ShapeError, SolveError, unknown_name
+from ..exceptions import (
+    InfeasibleError,
+    MeasurementBrokeRowError,
+    NonFiniteValueError,
+    ProblemTypeError,
+    ShapeError,
+    SolveError,
+    unknown_name,
+)
 from ..layout import Slot
 from ..optimization import ConstraintCheck, Optimization, Violation
 from ..selected_rows import MAX_ROUNDS
 from ._dm import DMView, dense_head, dense_values, native_dm_copy
 from ._numeric import BufferedFunction
-from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, SolveStatus, failure_category
+from .status import LAST_ITERATE, REST, SEED, SOLUTION, BackendReport, SolveStatus, failure_category, rest_solved_words
 
 #: conflicts named in a status text (the rest are counted; all are in ``status.conflicts``)
 _CONFLICTS_SHOWN = 3
@@ -124,6 +132,9 @@ class Solver(abc.ABC):
         self._non_finite_parameters: Optional[str] = None
         self._conflict_check = self._make_conflict_check()
         self._violation_check: Optional[BufferedFunction] = None
+        # rows no decision can change, left out of the problem and checked at each answer (optas.bounds)
+        self._fixed_rows_check = (BufferedFunction(optimization.fixed_rows_function(), inputs={1: self._p})
+                                  if optimization.fixed_rows.size else None)
         self._is_setup = False
         # rows over slots filled at solve time (optas.selected_rows): this solver's state for each, and
         # the reset_parameters keys they take themselves (a point cloud by its obstacle's name)
@@ -351,19 +362,43 @@ class Solver(abc.ABC):
         violation = report.max_violation if report.max_violation is not None else self._violation(x)
         success = bool(report.converged) and violation <= self.feasibility_tol
         failure, text = None, report.status
+        broken = self._measurement_breaks(x) if self._fixed_rows_check is not None and report.result != SEED else None
         if not success:
             failure, text = self._failure_words(report, violation, x)
+            if broken is not None:
+                text += f"; also broken by the measurement: {broken[0]}"
             self._forget_warm_start()
+        elif broken is not None:  # the rest is solved: that answer is the plan, and the status says why not all
+            success, failure, text = False, "broken by the measurement", rest_solved_words(broken[0])
+            report = report._replace(result=REST)
         # a failure text starts with its category: "backend error: ...", "infeasible bounds: ..."
         self._status = SolveStatus(success, text, failure.split(":")[0] if failure else None, violation,
                                    time.perf_counter() - start, report.result, report.stats, report.iterations_key,
                                    conflicts, report.optimal)
         self._x_opt = x
         if self.error_on_fail and not success:
-            error = InfeasibleError if conflicts else SolveError
-            raise error(f"{type(self).__name__} failed: {self._status.status}", self._status, self,
-                        **({"conflicts": conflicts} if conflicts else {}))
+            message = f"{type(self).__name__} failed: {self._status.status}"
+            if conflicts:
+                raise InfeasibleError(message, self._status, self, conflicts=conflicts)
+            if report.result == REST and broken is not None:
+                raise MeasurementBrokeRowError(message, self._status, self, rows=broken[1])
+            raise SolveError(message, self._status, self)
         return x
+
+    def _measurement_breaks(self, x: np.ndarray) -> Optional[Tuple[str, List[Tuple[str, float]]]]:
+        """``(words, [(row name, amount)])`` of the rows fixed by the measurement (``opt.fixed_rows``)
+        that ``x`` and the current parameters break beyond the feasibility tolerance, or ``None``."""
+        check = self._fixed_rows_check
+        assert check is not None
+        check.inputs[0][:] = x
+        check._trigger()
+        short, scaled = check.outputs
+        bad = np.flatnonzero(scaled > self.feasibility_tol)
+        if not bad.size:
+            return None
+        rows = [(self.opt.g_row_name(int(self.opt.fixed_rows[k])), float(short[k])) for k in bad.tolist()]
+        words = ", ".join(f"{name} by {amount:.3g}" for name, amount in rows)
+        return f"{words}; no decision can change {'it' if len(rows) == 1 else 'them'}", rows
 
     def _solve_backend(self) -> Tuple[np.ndarray, BackendReport]:
         """One call of the backend from ``self._x0`` at ``self._p``: its point and report."""
@@ -741,3 +776,4 @@ class CostTerms(list):
     def as_dict(self) -> Dict[str, float]:
         """``{label: value}`` as floats."""
         return {label: float(v) for label, v in zip(self.labels, self)}
+

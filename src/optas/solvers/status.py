@@ -14,8 +14,9 @@ from __future__ import annotations
 
 from typing import Callable, Dict, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
-#: what ``solve()`` returned
-SOLUTION, LAST_ITERATE, SEED = "solution", "last iterate", "seed"
+#: what ``solve()`` returned; REST: the solution of every row a decision can change, while a row
+#: fixed by the measurement is broken (:meth:`Solver._measurement_breaks`)
+SOLUTION, LAST_ITERATE, SEED, REST = "solution", "last iterate", "seed", "solution of the rest"
 
 #: failure categories, from a backend's own status text (lower case, first match wins)
 _CATEGORIES: Tuple[Tuple[Tuple[str, ...], str], ...] = (
@@ -35,6 +36,12 @@ def failure_category(backend_status: str) -> str:
         if any(p in text for p in patterns):
             return category
     return "not converged"
+
+
+def rest_solved_words(broken: str) -> str:
+    """The status of a solve whose answer holds every row it can change while rows fixed by the
+    measurement are broken (``broken``: the rows and amounts in words)."""
+    return f"broken by the measurement: {broken}; the plan solves the rest"
 
 
 def real_time_words(steps: int, how: str) -> str:
