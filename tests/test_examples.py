@@ -64,7 +64,14 @@ def test_point_mass_planner(tmp_path):
 
 def test_point_mass_mpc(tmp_path):
     m = _run("point_mass_mpc", tmp_path)
-    assert m["cycles"] > 0 and m["failed_cycles"] == []  # every cycle solved
+    assert m["cycles"] > 0 and m["failed_cycles"] == []  # every cycle solved, but for the drift below
+    # the plant's drift (2 mm a step) took the measured state into the 2 cm margin in a few cycles: named,
+    # by the amount inside (0 < amount ≤ the margin's (r + 2 cm)² − r²), never a solver failure
+    margin_rows = (0.25 + 0.02) ** 2 - 0.25 ** 2
+    for _, status in m["measured_in_margin_cycles"]:
+        amount = float(status.split("avoid[0] by ")[1].split(";")[0])
+        assert 0 < amount <= margin_rows, status
+    assert len(m["measured_in_margin_cycles"]) < 0.1 * m["cycles"]
     assert m["final_goal_error_m"] < 0.02  # reached the second goal
     assert m["min_clearance_m"] > 0.0  # never touched the moving obstacle
 
@@ -81,8 +88,12 @@ def test_arm_mpc(tmp_path):
     n = m["cycles"]
     assert m["ipopt_solved"] == m["auto_solved"] == m["real_time_solved"] == n  # every cycle of all three
     assert m["auto_converged"] == n and m["real_time_converged"] < n  # one step rarely converges
-    assert m["auto_max_from_ipopt_m"] < 1e-5  # converged SQP follows IPOPT's loop (the reference)
-    assert m["real_time_max_from_ipopt_m"] < 5e-3  # one step per cycle stays within mm of it
+    # converged SQP reaches IPOPT's optimum (or a better one) on every cycle of IPOPT's loop, the reference;
+    # two closed loops are not compared: one cycle where they pick different local optima parts them for good
+    # (the first cycle, from a constant seed, ends 3.7e-5 above IPOPT's cost: sqpmethod's tol_du of 1e-6 on a
+    # flat cost, its end effector within 1e-5 m of IPOPT's)
+    assert m["auto_worst_cost_gap_on_ipopt_loop"] < 1e-4
+    assert m["real_time_max_from_auto_m"] < 5e-3  # one step per cycle stays within mm of converged SQP's loop
     assert abs(m["real_time_mean_error_m"] - m["ipopt_mean_error_m"]) <= 0.1 * m["ipopt_mean_error_m"]
     assert m["ipopt_min_clearance_m"] > -1e-6 and m["auto_min_clearance_m"] > -1e-6
     assert m["real_time_min_clearance_m"] > -1e-3  # the obstacle violated by at most 1 mm

@@ -72,6 +72,8 @@ class LoopResult(NamedTuple):
         clearance_m: distance of the end effector to the sphere's surface after each cycle, m.
         position_m: the end effector after each cycle, ``cycles × 3``, m.
         converged: cycles whose solve converged (``status.converged``).
+        shadow_gap: for each cycle, ``(f_shadow − f) / f`` of the ``shadow`` solver given the same seed
+            and parameters (> 0: the shadow's optimum is worse); empty without a shadow.
     """
 
     cycle_ms: np.ndarray
@@ -80,10 +82,15 @@ class LoopResult(NamedTuple):
     clearance_m: np.ndarray
     position_m: np.ndarray
     converged: int
+    shadow_gap: np.ndarray
 
 
-def closed_loop(solver: optas.CasADiSolver, robot: optas.RobotModel, ee: str, cycles: int) -> LoopResult:
-    """Run ``solver`` as the controller for ``cycles`` cycles from the paper's start configuration."""
+def closed_loop(solver: optas.CasADiSolver, robot: optas.RobotModel, ee: str, cycles: int,
+                shadow: Optional[optas.CasADiSolver] = None) -> LoopResult:
+    """Run ``solver`` as the controller for ``cycles`` cycles from the paper's start configuration;
+    ``shadow`` solves every cycle's problem too (same seed and parameters), untimed, for
+    :attr:`LoopResult.shadow_gap`: two closed loops that pick different local optima once part for
+    good, so optima are compared cycle by cycle on one loop."""
     name = robot.get_name()
     fk = robot.get_global_link_position_function(ee)
     q, dq = np.deg2rad(C.KUKA_Q0_DEG), np.zeros(robot.ndof)
@@ -93,23 +100,31 @@ def closed_loop(solver: optas.CasADiSolver, robot: optas.RobotModel, ee: str, cy
     out = np.zeros((4, cycles))
     position = np.zeros((cycles, 3))
     converged = 0
+    gap = np.zeros(cycles if shadow is not None else 0)
     for k in range(cycles):
         t = k * DT
         targets = np.array([figure_eight(t + DT * (i + 1), centre) for i in range(T)]).T
         start = time.perf_counter()
-        solver.reset_initial_seed({f"{name}/q/x": np.hstack([Qp[:, 1:], Qp[:, -1:]]),
-                                   f"{name}/dq/x": np.hstack([dQp[:, 1:], dQp[:, -1:]])})
-        solver.reset_parameters({"q0": q, "dq0": dq, "target": targets, "obs": obstacle})
+        seed = {f"{name}/q/x": np.hstack([Qp[:, 1:], Qp[:, -1:]]), f"{name}/dq/x": np.hstack([dQp[:, 1:], dQp[:, -1:]])}
+        params = {"q0": q, "dq0": dq, "target": targets, "obs": obstacle}
+        solver.reset_initial_seed(seed)
+        solver.reset_parameters(params)
         sol = solver.solve()
         Qp, dQp = np.asarray(sol[f"{name}/q"]), np.asarray(sol[f"{name}/dq"])
         out[0, k] = 1e3 * (time.perf_counter() - start)
+        if shadow is not None:
+            shadow.reset_initial_seed(seed)
+            shadow.reset_parameters(params)
+            other = shadow.solve()
+            f, f_other = float(solver.evaluate_cost(sol)), float(shadow.evaluate_cost(other))
+            gap[k] = (f_other - f) / max(abs(f), 1e-12) if shadow.did_solve() else np.inf
         out[1, k] = solver.did_solve()
         converged += bool(solver.status.converged)
         q, dq = Qp[:, 1].copy(), dQp[:, 1].copy()
         position[k] = p = np.asarray(fk(q)).ravel()
         out[2, k] = np.linalg.norm(p - figure_eight(t + DT, centre))
         out[3, k] = np.linalg.norm(p - obstacle) - RADIUS
-    return LoopResult(out[0], out[1].astype(bool), out[2], out[3], position, converged)
+    return LoopResult(out[0], out[1].astype(bool), out[2], out[3], position, converged, gap)
 
 
 def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> dict:
@@ -125,9 +140,10 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
          optas.CasADiSolver(opt).setup("auto", real_time_iterations=1)),
     )
     results: Dict[str, LoopResult] = {}
+    shadows = {"ipopt": controllers[1][2]}  # on IPOPT's loop, setup("auto") solves each cycle's problem too
     for key, label, solver in controllers:
         closed_loop(solver, robot, ee, 5)  # warm: the first calls load libraries
-        results[key] = closed_loop(solver, robot, ee, cycles)
+        results[key] = closed_loop(solver, robot, ee, cycles, shadow=shadows.get(key))
         print(f"[{NAME}] {label}: median {np.median(results[key].cycle_ms):.2f} ms", file=sys.stderr)
     plt = C.pyplot(gui)
     fig, ax = plt.subplots(1, 4, figsize=(19, 4))
@@ -157,6 +173,10 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         metrics[f"{key}_mean_error_m"] = float(r.error_m.mean())
         metrics[f"{key}_min_clearance_m"] = float(r.clearance_m.min())
         metrics[f"{key}_max_from_ipopt_m"] = float(np.linalg.norm(r.position_m - reference, axis=1).max())
+    metrics["real_time_max_from_auto_m"] = float(np.linalg.norm(
+        results["real_time"].position_m - results["auto"].position_m, axis=1).max())
+    #: on IPOPT's loop, how much worse setup("auto")'s optimum of the same cycle is (relative cost; ≤ 0: as good)
+    metrics["auto_worst_cost_gap_on_ipopt_loop"] = float(results["ipopt"].shadow_gap.max())
     metrics["files"] = files
     return metrics
 

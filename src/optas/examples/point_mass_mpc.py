@@ -48,15 +48,16 @@ def obstacle_at(t) -> np.ndarray:
 
 
 def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> dict:
-    """Run the closed loop; return the final goal distance and the minimum true clearance (m), and
-    the failed cycles (index, status)."""
+    """Run the closed loop; return the final goal distance and the minimum true clearance (m), the
+    failed cycles (index, status), and the cycles whose measured state had drifted into the margin
+    (no decision could change that row: the plan holds the rest, and the status names the row)."""
     solver = build_mpc()
     goals = [(0.0, np.array([1.6, 0.0])), (6.0, np.array([1.6, 0.6]))]  # (from time, goal)
     duration = 10.0 if quick else 14.0
     y = np.array([0.0, 0.0])
     rng = np.random.default_rng(0)
     prev = None
-    log_t, log_y, log_obs, times, failed = [], [], [], [], []
+    log_t, log_y, log_obs, times, failed, drifted = [], [], [], [], [], []
     progress = C.Progress(NAME, int(duration / DT), every=20)
     for k in range(int(duration / DT)):
         t = k * DT
@@ -70,7 +71,9 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         s = time.perf_counter()
         sol = solver.solve()
         times.append(time.perf_counter() - s)
-        if not solver.did_solve():
+        if solver.status.failure == "broken by the measurement":  # drift into the margin: the plan still holds
+            drifted.append((k, solver.status.status))
+        elif not solver.did_solve():
             failed.append((k, solver.status.status))
         prev = {"y": np.asarray(sol["point_mass/y"]), "dy": np.asarray(sol["point_mass/dy"])}
         # The plant: first velocity only, plus a little drift the model does not know.
@@ -97,6 +100,7 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
     files = [C.save(fig, outdir / "mpc.png", gui)]
     return {"final_goal_error_m": float(np.linalg.norm(y - goals[-1][1])),
             "min_clearance_m": float(clearance.min()), "cycles": len(times), "failed_cycles": failed,
+            "measured_in_margin_cycles": drifted,
             "median_solve_ms": float(1e3 * np.median(times)), "files": files}
 
 
