@@ -154,6 +154,23 @@ def write_private(path: Path, data: bytes) -> None:
         raise
 
 
+def read_private(path: Path) -> Optional[bytes]:
+    """The bytes of ``path`` when it is a regular file of this user's that neither its group nor others
+    may write to, in a directory of the same kind; else ``None`` (treated as absent, never read)."""
+    if not (_private_dir(path.parent) and _private_file(path)):
+        return None
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def usable_cache_dir() -> Optional[Path]:
+    """:func:`cache_dir`, or ``None`` (with one :class:`~optas.exceptions.UnsafeCacheWarning` per
+    message) when it is unsafe: for what is only ever a cache, which its caller then computes."""
+    return _usable_cache_dir()
+
+
 #: the unsafe-cache warnings given in this process (each once: a setup compiles several libraries)
 _WARNED: Set[str] = set()
 

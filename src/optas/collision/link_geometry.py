@@ -93,9 +93,8 @@ def _box(size: Any) -> Tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-@functools.lru_cache(maxsize=256)
 def _fitted(solids: tuple, exact_bytes: bytes, tolerance: float) -> LinkFit:
-    """Balls of a link's solids (cached: a robot built twice, or two robots sharing meshes, fit once)."""
+    """Balls of a link's solids, fitted."""
     meshes = []
     for kind, spec, T_bytes in solids:
         T = np.frombuffer(T_bytes).reshape(4, 4)
@@ -111,6 +110,14 @@ def _fitted(solids: tuple, exact_bytes: bytes, tolerance: float) -> LinkFit:
     e = np.frombuffer(exact_bytes).reshape(-1, 4)
     convex = [kind != "mesh" or None for kind, _, _ in solids]  # boxes and prisms are
     return fit_link(meshes, tolerance, SphereSet(e[:, :3], e[:, 3]) if len(e) else None, convex=convex)
+
+
+@functools.lru_cache(maxsize=256)
+def _fitted_cached(solids: tuple, exact_bytes: bytes, tolerance: float) -> LinkFit:
+    """:func:`_fitted`, kept on disk across processes (:mod:`optas.collision.fit_cache`)."""
+    from .fit_cache import cached_fit, fit_key
+
+    return cached_fit(fit_key(solids, exact_bytes, tolerance), lambda: _fitted(solids, exact_bytes, tolerance))
 
 
 def link_balls(link: Any, urdf_dirname: Optional[str], tolerance: float) -> Optional[LinkBalls]:
@@ -156,7 +163,8 @@ def link_balls(link: Any, urdf_dirname: Optional[str], tolerance: float) -> Opti
     if not others:
         return LinkBalls(exact[:, :3], exact[:, 3], np.ones(len(exact), bool), tuple(sources))
     try:
-        fit = _fitted(tuple((k, spec, T.tobytes()) for k, spec, T in others), exact.tobytes(), float(tolerance))
+        fit = _fitted_cached(tuple((k, spec, T.tobytes()) for k, spec, T in others), exact.tobytes(),
+                             float(tolerance))
     except (OSError, ValueError) as e:
         meshes = [str(spec[0]) for k, spec, _ in others if k == "mesh"]
         if not meshes:
