@@ -9,6 +9,7 @@ PyBullet, ROS, matplotlib) are imported only where they are used.
 from casadi import *  # noqa: F401,F403  (the published package re-exports CasADi)
 import casadi as cs  # noqa: F401
 import numpy as np  # noqa: F401
+from typing import TYPE_CHECKING
 
 from ._version import __version__  # noqa: F401  (optas.__version__)
 from . import spatialmath, sx_container, models  # noqa: F401
@@ -30,6 +31,12 @@ def _solve_batch(solver, params, seeds=None, **options):
 
 _install_batch_runner(_solve_batch)
 del _install_batch_runner, _solve_batch
+
+if TYPE_CHECKING:  # the lazy names below, as type checkers (and editors) should see them
+    from . import builder, optimization, robots, solver, templates, visualize  # noqa: F401
+    from .builder import OptimizationBuilder  # noqa: F401
+    from .solver import CasADiSolver, CVXOPTSolver, OSQPSolver, ScipyMinimizeSolver  # noqa: F401
+    from .visualize import Visualizer  # noqa: F401
 
 _LAZY = {
     "OptimizationBuilder": ("builder", "OptimizationBuilder"),

@@ -205,7 +205,7 @@ class StandardBounds:
                 unfixed[r2] -= 1
                 if unfixed[r2] == 1 and r2 in coefficient:
                     queue.append(r2)
-        return (unfixed == 0) & ~used
+        return cast(np.ndarray, (unfixed == 0) & ~used)
 
     def _fixing_coefficients(self, x: cs.SX, ng: int) -> Dict[int, Callable[[int], bool]]:
         """Row of ``g`` → ``j ↦`` True when the row is a linear equality whose coefficient of ``x[j]``

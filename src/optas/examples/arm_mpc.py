@@ -119,7 +119,7 @@ def closed_loop(solver: optas.CasADiSolver, robot: optas.RobotModel, ee: str, cy
             f, f_other = float(solver.evaluate_cost(sol)), float(shadow.evaluate_cost(other))
             gap[k] = (f_other - f) / max(abs(f), 1e-12) if shadow.did_solve() else np.inf
         out[1, k] = solver.did_solve()
-        converged += bool(solver.status.converged)
+        converged += bool(solver.stats().get("converged", solver.did_solve()))
         q, dq = Qp[:, 1].copy(), dQp[:, 1].copy()
         position[k] = p = np.asarray(fk(q)).ravel()
         out[2, k] = np.linalg.norm(p - figure_eight(t + DT, centre))

@@ -110,7 +110,7 @@ def closed_loop(cycles: int, solver: Optional[optas.solver.Solver] = None, noise
         sol = solver.solve()
         times[k] = 1e3 * (time.perf_counter() - start)
         if not solver.did_solve():
-            failed.append((k, solver.status.status))
+            failed.append((k, str(solver.stats()["return_status"])))
         plan = (sol["pm/y"].full(), sol["pm/dy"].full())
         if on_cycle is not None:
             on_cycle(k, plan[0], plan[1], obs)

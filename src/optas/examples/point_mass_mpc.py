@@ -71,10 +71,12 @@ def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> di
         s = time.perf_counter()
         sol = solver.solve()
         times.append(time.perf_counter() - s)
-        if solver.status.failure == "broken by the measurement":  # drift into the margin: the plan still holds
-            drifted.append((k, solver.status.status))
+        status = solver.status
+        assert status is not None  # every solve leaves one
+        if status.failure == "broken by the measurement":  # drift into the margin: the plan still holds
+            drifted.append((k, status.status))
         elif not solver.did_solve():
-            failed.append((k, solver.status.status))
+            failed.append((k, status.status))
         prev = {"y": np.asarray(sol["point_mass/y"]), "dy": np.asarray(sol["point_mass/dy"])}
         # The plant: first velocity only, plus a little drift the model does not know.
         y = y + DT * prev["dy"][:, 0] + rng.normal(0.0, 0.002, 2)

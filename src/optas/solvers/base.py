@@ -250,12 +250,12 @@ class Solver(abc.ABC):
             raise NonFiniteValueError(text)
         return text
 
-    def reset_initial_seed(self, x0: Dict[str, object]) -> None:
+    def reset_initial_seed(self, x0: Mapping[str, object]) -> None:
         """Set the initial guess by decision-variable label (model state names accepted); missing labels are zero."""
         self._x0[:] = 0.0
         self._write_dict(self._x0, x0, parameters=False)
 
-    def reset_parameters(self, p: Dict[str, object]) -> None:
+    def reset_parameters(self, p: Mapping[str, object]) -> None:
         """Set the parameters by label; missing labels are zero (a point cloud's: the points its
         obstacle was made with).
 
