@@ -415,7 +415,9 @@ class Optimization:
         """The Lagrangian Hessian a plugin would build, without the rows of :attr:`curvature_free_rows`.
 
         Args:
-            x, g, cost: the NLP as the plugin sees it (its variables, rows and cost, SX).
+            x: the NLP's variables as the plugin sees them (SX).
+            g: its rows (SX).
+            cost: its cost (SX).
             like: the plugin's own Hessian function (``nlp_hess_l``): inputs ``(x, p, lam_f,
                 lam_g)``, output of its sparsity (one triangle or both), whose names and sparsity
                 the result takes.
