@@ -175,6 +175,8 @@ def plan(args) -> list[dict]:
                          argv=["--quick"] if quick else [], warm_cache=True))
         jobs.append(dict(group="collision", key="collision_plan", impl="ours", script="collision_plan.py",
                          argv=["--quick"] if quick else []))
+        jobs.append(dict(group="collision", key="collision_cloud", impl="ours", script="collision_cloud.py",
+                         argv=["--quick"] if quick else []))
     return jobs
 
 
@@ -657,6 +659,11 @@ def report(jobs) -> str:
         if plan and plan.get("status") == "ok":
             rows.append(["plan T=40: optas auto", f"{plan['passed']}/{plan['n']}", f"{plan['median_ms']:.0f}", "",
                          "", f"{plan['build_setup_s']:.2f}"])
+        cloud = load("ours", "collision_cloud")
+        if cloud and cloud.get("status") == "ok":
+            c = cloud["summary"]
+            rows.append([f"IK among {c['points']} points: optas auto", f"{c['solved']}/{c['targets']}",
+                         f"{c['median_ms']:.3f}", f"{c['p90_ms']:.2f}", "", f"{c['setup_s']:.2f}"])
         if rows:
             sections.append(("collision (LWR among a table, a post and two spheres; margin 1 cm; passed = coal's "
                              "exact check): ms per solve, ratio = / Drake + SNOPT's median (< 1: faster)", rows,

@@ -230,7 +230,10 @@ class CloudSelection(_Rows):
         from scipy.spatial import cKDTree
 
         state["points"] = points
-        state["tree"] = cKDTree(points) if len(points) else None
+        # a sensor's points lie on surfaces: SciPy's default tree (median splits, boxes shrunk to the
+        # data) took 6.8 ms for the 65 ball centres' 6 nearest of 10,000 points on a wall and a box,
+        # this one 0.26 ms (and 1 ms to build instead of 10); on a uniform cloud both take 0.2 ms
+        state["tree"] = cKDTree(points, balanced_tree=False, compact_nodes=False) if len(points) else None
 
     def _near(self, state: dict, C: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
         """Distances ``(T, balls, k)`` (centre to point, minus both radii) and point indexes of the ``k``
