@@ -49,3 +49,21 @@ def test_compiled_helpers_give_the_interpreted_answers_nan_and_infinities_includ
         got = np.asarray(compiled(x, y)).ravel()
         np.testing.assert_array_equal(np.isnan(got), np.isnan(expected), err_msg=f"x={x}, y={y}")
         np.testing.assert_array_equal(got[~np.isnan(got)], expected[~np.isnan(expected)], err_msg=f"x={x}, y={y}")
+
+
+def test_a_slow_compile_is_said_on_stderr_once_and_a_quick_one_never(tmp_path, monkeypatch, capfd):
+    monkeypatch.setenv("OPTAS_CACHE_DIR", str(tmp_path / "cache"))
+    x = cs.SX.sym("x", 3)
+    f = cs.Function("optas_said_probe", [x], [cs.sin(x) * cs.exp(x)])
+    monkeypatch.setattr(codegen, "SAY_COMPILES_AFTER", 0.0)  # every compile counts as slow
+    compiled = codegen.compile_function(f)
+    err = capfd.readouterr().err
+    assert "optas: compiling optas_said_probe" in err and str(tmp_path / "cache") in err
+    assert "optas: compiled optas_said_probe in" in err
+    np.testing.assert_allclose(np.asarray(compiled([0.1, 0.2, 0.3])), np.asarray(f([0.1, 0.2, 0.3])), rtol=1e-14)
+    codegen.compile_function(f)  # found in the cache: nothing compiled, nothing said
+    assert capfd.readouterr().err == ""
+    monkeypatch.setattr(codegen, "SAY_COMPILES_AFTER", 60.0)
+    g = cs.Function("optas_quiet_probe", [x], [cs.cos(x)])
+    codegen.compile_function(g)  # compiled, quickly: never said
+    assert "optas_quiet_probe" not in capfd.readouterr().err

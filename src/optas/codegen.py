@@ -25,6 +25,7 @@ absent (built again and replaced).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -34,11 +35,14 @@ import re
 import shutil
 import stat
 import subprocess
+import sys
 import tempfile
+import threading
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, Optional, Sequence, Set, Tuple
+from typing import Callable, Dict, Iterator, Optional, Sequence, Set, Tuple
 
 import casadi as cs
 
@@ -268,6 +272,39 @@ def library_name(f: cs.Function, flags: Sequence[str] = DEFAULT_FLAGS, extra: Se
     return f"{f.name()}_{function_hash(f, flags, extra)}.so"
 
 
+#: a compile that takes longer than this (s) is said on standard error, when it starts and when it ends
+SAY_COMPILES_AFTER = 1.0
+
+
+@contextlib.contextmanager
+def _said_if_slow(stem: str, source_bytes: int, directory: Path) -> Iterator[None]:
+    """Say a compile that outlasts :data:`SAY_COMPILES_AFTER` (what, where it is cached, how long),
+    so that a first run that waits for gcc never looks hung; quick ones (most) are never said.
+    ``OPTAS_QUIET=1`` silences it."""
+    if os.environ.get("OPTAS_QUIET"):
+        yield
+        return
+    start = time.perf_counter()
+    said = threading.Event()
+
+    def say() -> None:
+        said.set()
+        sys.stderr.write(f"optas: compiling {stem} ({source_bytes / 1e6:.1f} MB of C) for this problem and CPU, "
+                         f"once: the library is kept in {directory} ...\n")
+        sys.stderr.flush()
+
+    timer = threading.Timer(SAY_COMPILES_AFTER, say)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        if said.is_set():
+            sys.stderr.write(f"optas: compiled {stem} in {time.perf_counter() - start:.1f} s\n")
+            sys.stderr.flush()
+
+
 def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags: Sequence[str],
                    verbose: bool, patch: Optional[Callable[[str], str]] = None,
                    libraries: Sequence[str] = (), write_source: Optional[Callable[[str], None]] = None
@@ -309,7 +346,8 @@ def _build_library(functions: Sequence[cs.Function], key: str, stem: str, flags:
         path.write_text(patch(text) if patch is not None else text)
         partial = Path(tmp) / f"{stem}_{key}.so"
         cmd = [compiler, *flags, os.path.join(tmp, source), "-o", str(partial), *libraries, "-lm"]
-        result = subprocess.run(cmd, capture_output=True, text=True)
+        with _said_if_slow(stem, path.stat().st_size, directory):
+            result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
             warnings.warn(f"optas: compiling {stem!r} failed ({result.stderr.strip()[:300]}); running it "
                           "interpreted", RuntimeWarning, stacklevel=3)
