@@ -37,16 +37,7 @@ def exact_clearance(cs_scene, geometry, q, obstacles):
     return d_obs, d_self
 
 
-def ik_problem(robot, obstacles, margin=scene.MARGIN):
-    name = robot.get_name()
-    b = optas.OptimizationBuilder(T=1, robots=[robot])
-    target = b.add_parameter("target", 3)
-    q = b.get_model_state(name, 0)
-    b.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
-    b.add_cost_term("home", 1e-3 * optas.sumsqr(q - scene.HOME))
-    b.enforce_model_limits(name)
-    labels = b.add_collision_avoidance(name, obstacles, margin=margin)
-    return b.build(), labels
+ik_problem = scene.ik_problem
 
 
 def test_ik_answers_clear_every_obstacle_exactly(lwr):

@@ -34,16 +34,8 @@ def exact_self_min(geometry, q):
 
 
 def _ik(robot, obstacles=None, self_collision=True):
-    name = robot.get_name()
-    b = optas.OptimizationBuilder(T=1, robots=[robot])
-    target = b.add_parameter("target", 3)
-    q = b.get_model_state(name, 0)
-    b.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
-    b.add_cost_term("home", 1e-3 * optas.sumsqr(q - scene.HOME))
-    b.enforce_model_limits(name)
-    b.add_collision_avoidance(name, scene.obstacles() if obstacles is None else obstacles, margin=scene.MARGIN,
-                              self_collision=self_collision)
-    return b.build()
+    return scene.ik_problem(robot, scene.obstacles() if obstacles is None else obstacles,
+                            self_collision=self_collision)[0]
 
 
 def _solve_all(solver, targets, name="kuka_lwr"):

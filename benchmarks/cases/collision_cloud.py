@@ -70,14 +70,8 @@ def main(argv=None) -> int:
     obstacle = Points("scan", cloud, radius=0.0)
 
     t0 = time.perf_counter()
-    b = optas.OptimizationBuilder(T=1, robots=[robot])
-    target = b.add_parameter("target", 3)
-    q = b.get_model_state(name, 0)
-    b.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
-    b.add_cost_term("home", 1e-3 * optas.sumsqr(q - scene.HOME))
-    b.enforce_model_limits(name)
-    b.add_collision_avoidance(name, [obstacle], margin=MARGIN)
-    solver = optas.CasADiSolver(b.build()).setup("auto")
+    problem, _ = scene.ik_problem(robot, [obstacle], margin=MARGIN)
+    solver = optas.CasADiSolver(problem).setup("auto")
     setup_s = time.perf_counter() - t0
 
     # targets: random joint vectors clear of the cloud and of the arm itself by 2 cm (fitted balls)

@@ -46,14 +46,7 @@ def optas_solver(robot, obstacles, how: str):
     from optas.examples import collision_scene as scene
 
     name = robot.get_name()
-    b = optas.OptimizationBuilder(T=1, robots=[robot])
-    target = b.add_parameter("target", 3)
-    q = b.get_model_state(name, 0)
-    b.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
-    b.add_cost_term("home", 1e-3 * optas.sumsqr(q - scene.HOME))
-    b.enforce_model_limits(name)
-    b.add_collision_avoidance(name, obstacles, margin=scene.MARGIN)
-    opt = b.build()
+    opt, _ = scene.ik_problem(robot, obstacles)
     configs = {
         "auto": lambda: optas.CasADiSolver(opt).setup("auto"),
         "ipopt": lambda: optas.CasADiSolver(opt).setup("ipopt", fast=True),

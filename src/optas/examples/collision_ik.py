@@ -25,16 +25,10 @@ NAME = "collision_ik"
 
 
 def build(robot: optas.RobotModel, obstacles: list) -> optas.CasADiSolver:
-    """The IK: reach the parameter ``"target"`` (m, world frame) with ``end_effector_ball``."""
-    name = robot.get_name()
-    builder = optas.OptimizationBuilder(T=1, robots=[robot])
-    target = builder.add_parameter("target", 3)
-    q = builder.get_model_state(name, 0)
-    builder.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
-    builder.add_cost_term("home", 1e-3 * optas.sumsqr(q - scene.HOME))
-    builder.enforce_model_limits(name)
-    builder.add_collision_avoidance(name, obstacles, margin=scene.MARGIN)
-    return optas.CasADiSolver(builder.build()).setup("auto")
+    """The IK (:func:`~optas.examples.collision_scene.ik_problem`): reach the parameter ``"target"``
+    (m, world frame) with ``end_effector_ball``, ``setup("auto")``."""
+    problem, _ = scene.ik_problem(robot, obstacles)
+    return optas.CasADiSolver(problem).setup("auto")
 
 
 def run(quick: bool = False, out: Optional[str] = None, gui: bool = False) -> dict:

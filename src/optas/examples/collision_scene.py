@@ -16,11 +16,31 @@ from optas.collision import Box, Obstacle, Sphere
 if TYPE_CHECKING:
     from optas.collision import RobotGeometry
     from optas.models import RobotModel
+    from optas.optimization import Optimization
 
 #: the configuration the IK is seeded at and regularised towards (rad)
 HOME = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 #: the smallest clearance asked for (m)
 MARGIN = 0.01
+
+
+def ik_problem(robot: "RobotModel", obstacles: List[Obstacle], margin: float = MARGIN,
+               self_collision: bool = True) -> Tuple["Optimization", List[str]]:
+    """The collision-free IK of the examples, benchmarks and tests: ``end_effector_ball`` at the
+    parameter ``"target"`` (3, m, world frame; an equality), cost 1e-3 ‖q − HOME‖², the joint limits,
+    every link ``margin`` (m) from ``obstacles`` (and from itself); the problem and its collision rows'
+    labels."""
+    import optas
+
+    name = robot.get_name()
+    builder = optas.OptimizationBuilder(T=1, robots=[robot])
+    target = builder.add_parameter("target", 3)
+    q = builder.get_model_state(name, 0)
+    builder.add_equality_constraint("reach", robot.get_global_link_position("end_effector_ball", q), target)
+    builder.add_cost_term("home", 1e-3 * optas.sumsqr(q - HOME))
+    builder.enforce_model_limits(name)
+    labels = builder.add_collision_avoidance(name, obstacles, margin=margin, self_collision=self_collision)
+    return builder.build(), labels
 
 
 def obstacles() -> List[Obstacle]:
