@@ -123,9 +123,9 @@ def long_plan_cache(tmp_path_factory):
 
 
 @pytest.mark.parametrize("fast", [True, False])
-def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fast, long_plan_cache, monkeypatch):
+def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_its_last_iterate(fast, long_plan_cache, monkeypatch):
     # setup("auto") on a long plan picks fatrop; a solve it fails (here: capped at 3 iterations) is
-    # solved again by IPOPT from the same seed and parameters, and the status says both
+    # solved again by IPOPT from fatrop's last iterate at the same parameters, and the status says both
     monkeypatch.setenv("OPTAS_CACHE_DIR", long_plan_cache)
     opt = point_mass_plan(160, True, obstacle=True)
     if fast:
@@ -137,10 +137,12 @@ def test_a_long_plan_that_fatrop_fails_is_solved_by_ipopt_from_the_same_seed(fas
     y = solver.solve()["pm/y"].full()
     assert solver.did_solve(), solver.status
     words = solver.status.status
-    assert words.startswith("Solve_Succeeded (ipopt, after fatrop: maximum iterations reached"), words
+    assert words.startswith("Solve_Succeeded (ipopt, after fatrop: maximum iterations (backend: maximum "
+                            "iterations reached (fatrop return flag 1)); "), words
+    assert [(a.plugin, a.start) for a in solver.status.fallback] == [("fatrop", "seed"), ("ipopt", "last iterate")]
     ref = optas.CasADiSolver(opt).setup("ipopt")
-    np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-8)
-    assert solver.status.iterations == ref.status.iterations  # IPOPT's own count, from the same seed
+    np.testing.assert_allclose(y, ref.solve()["pm/y"].full(), atol=1e-5)  # the same optimum, to IPOPT's tolerance
+    assert solver.status.iterations < ref.status.iterations  # IPOPT's own count, from fatrop's iterate: fewer
 
 
 def test_when_the_rescue_fails_too_the_status_gives_both_reasons(long_plan_cache, monkeypatch):
@@ -152,7 +154,8 @@ def test_when_the_rescue_fails_too_the_status_gives_both_reasons(long_plan_cache
     assert not solver.did_solve()
     words = solver.status.status
     assert words.startswith("maximum iterations (backend: maximum iterations reached (fatrop return flag 1); "
-                            "ipopt from the same seed: Maximum_Iterations_Exceeded"), words
+                            "ipopt from fatrop's last iterate: maximum iterations "
+                            "(backend: Maximum_Iterations_Exceeded); "), words
 
 
 def test_auto_without_its_rescue_reports_its_plugins_own_failure():

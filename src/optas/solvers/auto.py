@@ -29,8 +29,11 @@ class Choice:
         fast: the control-loop fast path is on.
         compile: generated C code is compiled (only where a C compiler exists).
         reason: the rule that decided, in words.
-        rescue: the plugin that solves again, from the same seed, what ``plugin`` fails ("": none).
+        rescue: the plugin a rule names to solve again what ``plugin`` fails ("": the rule names none,
+            and :attr:`fallback` is the default chain of :func:`fallback_chain`).
         elastic: the penalty weight of elastic equalities (:mod:`optas.solvers.elastic`; 0: none).
+        fallback: the plugins that solve again, in turn, what the one before them fails, within the
+            same ``solve()`` (:func:`choose` fills it; ``setup("auto", rescue=False)``: none).
     """
 
     plugin: str
@@ -40,11 +43,13 @@ class Choice:
     reason: str = ""
     rescue: str = ""
     elastic: float = 0.0
+    fallback: Tuple[str, ...] = ()
 
     def __str__(self) -> str:
         how = (", elastic equalities" if self.elastic else "") + (
             ", fast path" + (", compiled" if self.compile else "") if self.fast else "")
-        then = f"; then {self.rescue} if {self.plugin} fails" if self.rescue else ""
+        chain = self.fallback or ((self.rescue,) if self.rescue else ())
+        then = f"; then {', then '.join(chain)} if {self.plugin} fails" if chain else ""
         return f"{self.plugin}{how}: {self.reason}{then}"
 
 
@@ -225,10 +230,37 @@ def _qp_available(name: str) -> bool:
     return plugin_available("qp", name)
 
 
+#: the QP plugin that first solves again what a QP pick (DAQP, HiGHS) fails: OSQP (ADMM, to optas's
+#: eps 1e-8), which solved every variant below. On the joint-plan QP of issue 30 (T = 40, 7 joints, 553
+#: variables, random starts and goals) DAQP failed 40 of 40 ("not converged (backend: 0)", 2–3 ms, its
+#: point the seed); OSQP, qrqp, PIQP and IPOPT then solved all 40, within 8e-9 of IPOPT's optimum at
+#: 1e-12, in a median of 0.83, 0.21, 0.53 and 3.3 ms (HiGHS: 31 ms). With the goal rows stated twice and
+#: with a cost 1e-6 times smaller the same; with a linear cost (an LP, degenerate) OSQP took 0.61 ms, PIQP
+#: 0.54, qrqp 0.5–0.8 s a solve, and proxqp failed 3 of 6. PIQP, as robust, prints a warning to stderr from
+#: the solve on any row without bounds (optas frees rows implied by others, such as a goal stated twice).
+QP_FALLBACK = "osqp"
+#: the last plugin of every chain: the most robust NLP plugin here (a QP is an NLP to it)
+LAST_FALLBACK = "ipopt"
+
+
+def fallback_chain(kind: str, plugin: str, rescue: str = "") -> Tuple[str, ...]:
+    """The plugins that solve again, in turn, what ``plugin`` fails on a problem of ``kind`` (a
+    :class:`Shape` kind): the rule's own ``rescue`` if it names one, for a QP then :data:`QP_FALLBACK`
+    (if installed and not the pick), and :data:`LAST_FALLBACK` last; never the pick itself, and none
+    for integer variables (IPOPT would drop them)."""
+    if kind == "minlp":
+        return ()
+    chain = [rescue] if rescue else []
+    if kind == "qp" and _qp_available(QP_FALLBACK):
+        chain.append(QP_FALLBACK)
+    chain.append(LAST_FALLBACK)
+    return tuple(dict.fromkeys(name for name in chain if name != plugin))
+
+
 def choose(opt: Optimization, real_time_iterations: int = 0) -> Choice:
     """The configuration for ``opt`` (see :data:`RULES`), solved by ``real_time_iterations`` SQP steps
     per solve (0: to convergence); ``compile`` only where a C compiler exists, and a rule whose inner
-    QP plugin is not installed is passed over."""
+    QP plugin is not installed is passed over. Its :attr:`~Choice.fallback` is :func:`fallback_chain`'s."""
     shape = shape_of(opt, real_time=bool(real_time_iterations))
     for test, choice in RULES:
         qpsol = choice.options.get("qpsol")
@@ -236,5 +268,5 @@ def choose(opt: Optimization, real_time_iterations: int = 0) -> Choice:
             compiled = choice.compile and find_compiler() is not None
             reason = choice.reason + ("" if compiled or not choice.compile else " (no C compiler: interpreted)")
             return Choice(choice.plugin, dict(choice.options), choice.fast, compiled, reason, choice.rescue,
-                          choice.elastic)
+                          choice.elastic, fallback_chain(shape.kind, choice.plugin, choice.rescue))
     raise AssertionError("the last rule accepts every problem")

@@ -376,7 +376,7 @@ class Solver(abc.ABC):
         # a failure text starts with its category: "backend error: ...", "infeasible bounds: ..."
         self._status = SolveStatus(success, text, failure.split(":")[0] if failure else None, violation,
                                    time.perf_counter() - start, report.result, report.stats, report.iterations_key,
-                                   conflicts, report.optimal)
+                                   conflicts, report.optimal, report.fallback)
         self._x_opt = x
         if self.error_on_fail and not success:
             message = f"{type(self).__name__} failed: {self._status.status}"

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from pathlib import Path
-from typing import Any, Callable, Dict, Mapping, Optional, Union, cast
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union, cast
 
 import casadi as cs
 import numpy as np
@@ -27,7 +28,7 @@ from .casadi_options import (
 from .elastic import DEFAULT_PENALTY
 from .fast_path import _message
 from .staged import StepOrder, StepOrderedCall, reordered_nlp
-from .status import LAST_ITERATE, SEED, SOLUTION, BackendReport, failure_category, real_time_words
+from .status import LAST_ITERATE, SEED, SOLUTION, Attempt, BackendReport, failure_category, real_time_words
 
 #: NLP plugins handed the problem in step order when it has an optimal-control layout
 #: (:mod:`optas.stages`), unless the caller sets ``structure_detection`` itself
@@ -53,6 +54,19 @@ _INSTALL_HINTS = {
     "gurobi": "install Gurobi and set GUROBI_VERSION (e.g. 110) with libgurobi on LD_LIBRARY_PATH",
     "cplex": "install CPLEX and set CPLEX_VERSION with libcplex on LD_LIBRARY_PATH",
 }
+
+
+#: plugins whose last iterate of a failed solve, when finite, is where the fall-back plugin starts;
+#: after any other, the fall-back starts from the caller's seed. Measured with IPOPT as the fall-back:
+#: after fatrop capped at 3, 10 and 30 iterations on the 160-step point-mass plan with an obstacle (6
+#: seeds each: zero and five random), IPOPT from fatrop's last iterate took 224, 172 and 153 iterations in
+#: all against 258, 286 and 313 from the seeds (an interior point's iterate is well inside its bounds, on
+#: the way); after sqpmethod capped at 3 or 10 steps on the LWR's pose IK (60 targets from the middle
+#: of the joint ranges, 60 from random seeds) IPOPT from the SQP's last iterate took 16424, 15589 and 14835
+#: iterations against 14240, 13147 and 13061 from the seeds, and ended at a higher cost in 10 of each 60
+#: (lower in 2–5): an SQP step stops on the bounds it hit, where IPOPT's barrier starts badly. DAQP's and
+#: sqpmethod's backend errors return the seed itself.
+LAST_ITERATE_SEEDS = ("fatrop",)
 
 
 def _takes_steps(plugin: str, user: Mapping) -> bool:
@@ -109,7 +123,8 @@ class CasADiSolver(Solver):
     def setup(self, solver_name: str, solver_options: Optional[dict] = None, *,
               warm_start_duals: bool = False, fast: bool = False, compile: bool = False,
               feasibility_tol: Optional[float] = None, real_time_iterations: int = 0,
-              rescue: Union[str, bool, None] = None, elastic: Union[bool, float, None] = None) -> "CasADiSolver":
+              rescue: Union[str, Sequence[str], bool, None] = None,
+              elastic: Union[bool, float, None] = None) -> "CasADiSolver":
         """Create the backend.
 
         Args:
@@ -151,11 +166,16 @@ class CasADiSolver(Solver):
                 point holds the constraints (``did_solve()``), with a status that says it did not
                 converge and ``stats()["converged"]`` False; one that converged sooner is an
                 ordinary solve. 0 (default): solve to convergence.
-            rescue: an NLP plugin (``"ipopt"``) that solves again, from the same seed and parameters,
-                what this one fails (not converged, or its point outside the constraints); it is set
-                up on the first failure, with the fast path where this solver has it. The status then
-                names both (``"Solve_Succeeded (ipopt, after fatrop: ...)"``). ``"auto"`` sets it
-                where its choice says so (:attr:`picked`); ``False``: none, not even auto's.
+            rescue: a plugin (``"ipopt"``), or several in turn (``("osqp", "ipopt")``), that solves
+                again, within the same :meth:`solve` and at the same parameters, what this one fails (a
+                backend error, not converged, or its point outside the constraints): each one what the
+                one before it failed, from the caller's seed (after fatrop, from its last iterate where
+                finite: :data:`LAST_ITERATE_SEEDS`). NLP plugins, and QP plugins on a QP. Each is set up
+                at its first use, with the fast path where this solver has it; a solve this plugin's
+                answer holds runs none of them. The status then names the plugins and the time each
+                took (``"Solve_Succeeded (ipopt, after fatrop: maximum iterations (...); 12 ms + 60
+                ms)"``, :attr:`SolveStatus.fallback`). ``"auto"`` sets a chain ending in IPOPT
+                (:attr:`picked`'s ``fallback``); ``False``: none, not even auto's.
             elastic: solve the problem with its nonlinear equality rows made elastic (slacks with an
                 exact ℓ1 penalty, ``True`` for ρ = 10 or a number for ρ; :mod:`optas.solvers.elastic`),
                 so every SQP step is a feasible QP however far the seed is from holding them; answers
@@ -175,7 +195,7 @@ class CasADiSolver(Solver):
             self.picked = choose(self.opt, real_time_iterations=real_time_iterations
                                  if isinstance(real_time_iterations, (int, np.integer)) else 0)
             solver_name, fast, compile = self.picked.plugin, self.picked.fast, self.picked.compile
-            rescue = rescue if rescue is not None else (self.picked.rescue or None)
+            rescue = rescue if rescue is not None else (self.picked.fallback or None)
             elastic = elastic if elastic is not None else (self.picked.elastic or None)
             solver_options = options_under(self.picked, dict(solver_options or {}))
         if rescue is False or rescue is True:  # False: none, not even auto's
@@ -198,12 +218,12 @@ class CasADiSolver(Solver):
             if self.real_time_iterations == 1 and not warm_start_duals:
                 options = without_unused_step_duals(options, user)
         self.solver_name = solver_name
-        if rescue is not None and not (rescue in NLP_PLUGINS or plugin_available("nlp", rescue)):
-            raise UnknownSolverError(f"rescue={rescue!r} is not an NLP plugin; installed: "
-                                     f"{', '.join(available_plugins()['nlp'])}")
-        #: the plugin that solves again what this one fails (``setup(rescue=...)``)
-        self.rescue = rescue or ""
-        self._rescue: Optional[CasADiSolver] = None  # its solver, made at the first failure
+        #: the plugins that solve again, in turn, what this one fails (``setup(rescue=...)``)
+        self.fallback = self._checked_fallback(rescue)
+        #: the first of them ("": none)
+        self.rescue = self.fallback[0] if self.fallback else ""
+        # their solvers, each made at its first use
+        self._fallbacks: List[Optional[CasADiSolver]] = [None] * len(self.fallback)
         self._warm_start_duals = bool(warm_start_duals)
         self._lam_x = None
         self._lam_g = None
@@ -262,9 +282,39 @@ class CasADiSolver(Solver):
             inner = self._elastic._fast
             how += ", elastic equalities" + (", fast path" if inner is not None else "") + (
                 f", compiled ({inner.compiled})" if inner is not None and inner.compiled != "no" else "")
-        how += f", then {self.rescue} if {self.solver_name} fails" if self.rescue else ""
+        how += f", then {', then '.join(self.fallback)} if {self.solver_name} fails" if self.fallback else ""
         picked = f"\n  auto: {self.picked.reason}" if self.picked is not None else ""
         return f"CasADiSolver({self.solver_name!r}{how}, {type(self.opt).__name__}, nx={self.opt.nx}){picked}"
+
+    @property
+    def _rescue(self) -> Optional["CasADiSolver"]:
+        """The solver of the first fall-back plugin, once made (``None`` before its first use)."""
+        return self._fallbacks[0] if self._fallbacks else None
+
+    @_rescue.setter
+    def _rescue(self, solver: Optional["CasADiSolver"]) -> None:
+        self._fallbacks[0] = solver
+
+    def _checked_fallback(self, rescue: Union[str, Sequence[str], None]) -> Tuple[str, ...]:
+        """``setup``'s ``rescue`` as a chain of plugin names, each checked: an NLP plugin, or a QP
+        plugin when the problem is a QP."""
+        if rescue is None:
+            return ()
+        names = (rescue,) if isinstance(rescue, str) else tuple(rescue)
+        qp = not self.opt.has_discrete_variables and bool(self.opt.is_cost_quadratic()) and bool(
+            self.opt.is_constraints_linear())
+        for name in names:
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"rescue must name plugins (rescue='ipopt', or several in turn), got {name!r}")
+            if name in NLP_PLUGINS or plugin_available("nlp", name) or (qp and plugin_available("qp", name)):
+                continue
+            plugins = available_plugins()
+            if qp:
+                raise UnknownSolverError(f"rescue={name!r} is neither an NLP nor a QP plugin installed here; NLP: "
+                                         f"{', '.join(plugins['nlp'])}; QP: {', '.join(plugins['qp'])}")
+            raise UnknownSolverError(f"rescue={name!r} is not an NLP plugin; installed: {', '.join(plugins['nlp'])}"
+                                     + (" (a QP plugin solves again a QP only)" if name in QP_PLUGINS else ""))
+        return names
 
     def _setup_elastic(self, name: str, solver_options: Optional[dict], penalty: float, **kw: Any) -> "CasADiSolver":
         """Set up :attr:`_elastic`, a solver of the problem with its nonlinear equalities made elastic
@@ -475,11 +525,19 @@ class CasADiSolver(Solver):
         return P.nnz() == 0 or (P.is_constant() and not np.any(cs.DM(P).full()))
 
     def _solve(self) -> np.ndarray:
-        x = self._solve_with_plugin()
-        if not self.rescue:
-            return x
+        if not self.fallback:
+            return self._solve_with_plugin()
+        start = time.perf_counter()
+        try:
+            x = self._solve_with_plugin()
+        except Exception as e:  # a plugin that raises fails this go; its fall-back solves again
+            x = self._x0.copy()
+            self._report = BackendReport(False, None, {}, SEED, failure=f"backend error: {type(e).__name__}: {e}")
+        # the check every solve makes anyway (the base solver reuses the violation measured here)
         report = self._measured(self, x)
-        return x if _holds(report, self.feasibility_tol) else self._rescued(x, report)
+        if _holds(report, self.feasibility_tol):
+            return x
+        return self._fell_back(x, report, time.perf_counter() - start)
 
     @staticmethod
     def _measured(solver: "CasADiSolver", x: np.ndarray) -> BackendReport:
@@ -490,21 +548,53 @@ class CasADiSolver(Solver):
             report = solver._report = report._replace(max_violation=solver._violation(np.asarray(x).ravel()))
         return report
 
-    def _rescued(self, x: np.ndarray, first: BackendReport) -> np.ndarray:
-        """The answer of :attr:`rescue` from the same seed and parameters, after this plugin's failed
-        ``first`` (its ``x``): the rescue's answer where it holds, else ``x``, with both reasons."""
-        if self._rescue is None:
+    def _fallback_solver(self, k: int) -> "CasADiSolver":
+        """The solver of the ``k``-th fall-back plugin, made at its first use: the fast path where this
+        solver has it (interpreted: a compile would hold up this very solve), no fall-back of its own."""
+        helper = self._fallbacks[k]
+        if helper is None:
             fast = self._fast is not None or (self._elastic is not None and self._elastic._fast is not None)
-            self._rescue = CasADiSolver(self.opt).setup(self.rescue, fast=fast, feasibility_tol=self.feasibility_tol)
-        helper = self._rescue
-        helper._x0[:], helper._p[:] = self._x0, self._p
-        x_again = np.asarray(helper._solve(), dtype=float).ravel()
-        second = self._measured(helper, x_again)
-        if _holds(second, self.feasibility_tol):
-            self._report = second._replace(status=f"{_words(second)} ({self.rescue}, after {self.solver_name}: "
-                                                  f"{_words(first)})")
-            return x_again
-        self._report = first._replace(status=f"{_words(first)}; {self.rescue} from the same seed: {_words(second)}")
+            helper = self._fallbacks[k] = CasADiSolver(self.opt).setup(
+                self.fallback[k], fast=fast, feasibility_tol=self.feasibility_tol, rescue=False, elastic=False)
+        return helper
+
+    def _fell_back(self, x: np.ndarray, first: BackendReport, seconds: float) -> np.ndarray:
+        """The answer of the first fall-back plugin whose answer holds, after this plugin's failed
+        ``first`` (its ``x``, in ``seconds``); else ``x``, with every plugin's reason."""
+        tol = self.feasibility_tol
+        start, label = self._x0, "seed"
+        if self.solver_name in LAST_ITERATE_SEEDS and first.result == LAST_ITERATE and np.all(np.isfinite(x)):
+            start, label = x, "last iterate"
+        attempts = [Attempt(self.solver_name, seconds, _said(first), False)]
+        failed: List[str] = []
+        for k, name in enumerate(self.fallback):
+            began = time.perf_counter()
+            try:
+                helper = self._fallback_solver(k)
+                helper._x0[:], helper._p[:] = start, self._p
+                x_again = np.asarray(helper._solve(), dtype=float).ravel()
+                again = self._measured(helper, x_again)
+            except Exception as e:  # a plugin that cannot be set up or raises: the next one tries
+                x_again = x
+                again = BackendReport(False, None, {}, SEED, failure=f"backend error: {type(e).__name__}: {e}")
+            took = time.perf_counter() - began
+            if _holds(again, tol):
+                attempts.append(Attempt(name, took, _words(again), True, label))
+                after = ", then ".join(f"{a.plugin}: {a.status}" for a in attempts[:-1])
+                self._report = again._replace(status=f"{_words(again)} ({name}, after {after}; {_times(attempts)})",
+                                              fallback=tuple(attempts))
+                return x_again
+            attempts.append(Attempt(name, took, _said(again), False, label))
+            where = "the same seed" if label == "seed" else f"{self.solver_name}'s last iterate"
+            failed.append(f"{name} from {where}: {attempts[-1].status}")
+        # the category is the first plugin's (the status text names every plugin's, and each may match
+        # another); then each plugin's words, the time each took, and the row the answer breaks most
+        category = (first.failure.split(":")[0] if first.failure is not None else
+                    failure_category(_words(first)) if not first.converged else "constraints violated")
+        words = [_words(first), *failed, _times(attempts)]
+        if first.result != SEED and not _holds(first._replace(converged=True), tol):
+            words.append(f"worst at the returned point: {self._worst_row(x)}")
+        self._report = first._replace(status="; ".join(words), failure=category, fallback=tuple(attempts))
         return x
 
     def _solve_with_plugin(self) -> np.ndarray:
@@ -586,6 +676,23 @@ class CasADiSolver(Solver):
 def _holds(report: BackendReport, tol: float) -> bool:
     """True when ``report`` is a converged solve whose point, where measured, is inside ``tol``."""
     return bool(report.converged) and (report.max_violation is None or report.max_violation <= tol)
+
+
+def _said(report: BackendReport) -> str:
+    """What a plugin's failed go says, as a failed solve's status would: ``"not converged (backend:
+    0)"``, ``"backend error: ..."``, ``"constraints violated (scaled violation 0.002; backend: ...)"``."""
+    words = _words(report)
+    if report.failure is not None:
+        return words
+    if not report.converged:
+        return f"{failure_category(words)} (backend: {words})"
+    return f"constraints violated (scaled violation {report.max_violation:.3g}; backend: {words})"
+
+
+def _times(attempts: Sequence[Attempt]) -> str:
+    """Each plugin's time, in turn: ``"2.9 ms + 0.53 ms"``."""
+    return " + ".join(f"{a.seconds * 1e3:.2g} ms" if a.seconds < 0.01 else f"{a.seconds * 1e3:.0f} ms"
+                      for a in attempts)
 
 
 def _words(report: BackendReport) -> str:

@@ -50,6 +50,24 @@ def real_time_words(steps: int, how: str) -> str:
     return f"real-time iteration: {steps} SQP step{'s' if steps > 1 else ''}, not converged ({how})"
 
 
+class Attempt(NamedTuple):
+    """One plugin's go at a solve that fell back (:attr:`SolveStatus.fallback`).
+
+    Attributes:
+        plugin: the CasADi plugin.
+        seconds: wall time it took, s (a fall-back plugin's first go includes setting it up).
+        status: what it said: its status text when it solved, else what failed, in words.
+        solved: its answer holds every bound and constraint (the solve's answer is then its).
+        start: where it started: ``"seed"`` (the caller's) or ``"last iterate"`` (of the plugin before it).
+    """
+
+    plugin: str
+    seconds: float
+    status: str
+    solved: bool
+    start: str = "seed"
+
+
 class BackendReport(NamedTuple):
     """What a backend's ``_solve()`` says about the solve it just ran.
 
@@ -69,6 +87,8 @@ class BackendReport(NamedTuple):
         optimal: the answer is the backend's converged optimum; False for a real-time iteration that
             took all its steps (``converged`` is then True: the answer counts when it holds its
             constraints, and the status says that it did not converge).
+        fallback: every plugin's :class:`Attempt` when the first one's answer did not hold and others
+            solved again (``setup(..., rescue=...)``); empty otherwise.
     """
 
     converged: bool
@@ -79,6 +99,7 @@ class BackendReport(NamedTuple):
     max_violation: Optional[float] = None
     failure: Optional[str] = None
     optimal: bool = True
+    fallback: Tuple[Attempt, ...] = ()
 
 
 class SolveStatus:
@@ -104,18 +125,22 @@ class SolveStatus:
         conflicts: for ``"infeasible bounds"``, the :class:`~optas.bounds.BoundConflict` records.
         converged: solved, and the backend converged to an optimum (a real-time iteration that took
             all its steps is solved when it holds its constraints, but did not converge).
+        fallback: when the first plugin's answer did not hold and its fall-back chain solved again
+            (``setup(..., rescue=...)``, ``setup("auto")``): each plugin's :class:`Attempt`, in turn,
+            the first plugin's first; empty when the first plugin's answer held (or no chain ran).
 
     The backend's statistics (and, on the control-loop fast path, the iteration count and
     the status text of a success) are read from the backend when first asked for, until the
     next solve replaces them; a status kept past the next solve keeps what was read by then.
     """
 
-    __slots__ = ("success", "converged", "failure", "max_violation", "solve_time", "result", "conflicts", "_status",
-                 "_stats", "_source", "_iterations_key")
+    __slots__ = ("success", "converged", "failure", "max_violation", "solve_time", "result", "conflicts", "fallback",
+                 "_status", "_stats", "_source", "_iterations_key")
 
     def __init__(self, success: bool, status: Optional[str], failure: Optional[str], max_violation: float,
                  solve_time: float, result: str, stats: Union[Mapping, Callable[[], Mapping]],
-                 iterations_key: str = "iter_count", conflicts: Sequence = (), optimal: bool = True):
+                 iterations_key: str = "iter_count", conflicts: Sequence = (), optimal: bool = True,
+                 fallback: Tuple[Attempt, ...] = ()):
         self.success = bool(success)
         self.converged = self.success and bool(optimal)
         self.failure = failure
@@ -123,6 +148,7 @@ class SolveStatus:
         self.solve_time = float(solve_time)
         self.result = result
         self.conflicts = tuple(conflicts)
+        self.fallback = tuple(fallback)
         self._status = status
         self._iterations_key = iterations_key
         self._stats: Optional[Dict]
@@ -176,11 +202,11 @@ class SolveStatus:
     def as_stats(self) -> Dict:
         """The published ``stats()`` dict: the backend's statistics with ``success`` and ``return_status``
         (the backend's text on success, what failed otherwise), plus ``converged``, ``max_violation``,
-        ``solve_time``, ``result`` and ``failure``."""
+        ``solve_time``, ``result``, ``failure`` and ``fallback`` (:attr:`fallback`)."""
         out = dict(self.backend_stats)
         out.update(success=self.success, converged=self.converged, return_status=self.status,
                    max_violation=self.max_violation, solve_time=self.solve_time, result=self.result,
-                   failure=self.failure)
+                   failure=self.failure, fallback=self.fallback)
         return out
 
     def __repr__(self) -> str:
